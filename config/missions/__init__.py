@@ -1,0 +1,1 @@
+"""Shipped mission files (TOML)."""
