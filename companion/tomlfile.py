@@ -15,8 +15,11 @@ from companion.params import ConfigError
 
 def shipped_path(name: str) -> Path:
     """Path of a shipped config file, e.g. ``default.toml``, ``missions/saddle.toml``."""
-    root = resources.files("amm_config")
-    return Path(str(root.joinpath(name)))
+    try:
+        root = Path(str(resources.files("amm_config")))
+    except ModuleNotFoundError:  # running from a source tree, not installed
+        root = Path(__file__).resolve().parent.parent / "config"
+    return root / name
 
 
 def resolve(name_or_path: str | Path, folder: str = "") -> Path:
