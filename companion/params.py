@@ -82,10 +82,16 @@ def _type_name(tp: Any) -> str:
 def _coerce(tp: Any, value: Any, key: str, file: str) -> Any:
     origin = typing.get_origin(tp)
     if origin is types.UnionType or origin is typing.Union:
-        args = [a for a in typing.get_args(tp) if a is not type(None)]
-        if value is None:
-            return None
-        return _coerce(args[0], value, key, file)
+        # Try each alternative in order; report the first one's complaint.
+        first_error = None
+        for alt in typing.get_args(tp):
+            if alt is type(None):
+                continue
+            try:
+                return _coerce(alt, value, key, file)
+            except ConfigError as err:
+                first_error = first_error or err
+        raise first_error
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(file, key, f"expected a number, got {value!r}")
@@ -143,7 +149,7 @@ def build(cls: type, table: dict, *, file: str, prefix: str = "") -> Any:
     """Build the section ``cls`` from ``table``, or raise ConfigError."""
     dotted = (lambda name: f"{prefix}.{name}" if prefix else name)
     hints = typing.get_type_hints(cls)
-    known = {f.name: f for f in dataclasses.fields(cls)}
+    known = {f.name: f for f in dataclasses.fields(cls) if not f.metadata.get("internal")}
     for key in table:
         if key not in known:
             raise ConfigError(file, dotted(key),
@@ -159,7 +165,7 @@ def build(cls: type, table: dict, *, file: str, prefix: str = "") -> Any:
             value = f.default_factory()
         else:
             raise ConfigError(file, key, "missing (required)")
-        if f.metadata:
+        if "unit" in f.metadata:
             _check_bounds(value, dict(f.metadata), key, file)
         kwargs[name] = value
     try:
@@ -173,6 +179,8 @@ def describe(cls: type, prefix: str = "") -> list[tuple[str, str, str, str, str]
     rows = []
     hints = typing.get_type_hints(cls)
     for f in dataclasses.fields(cls):
+        if f.metadata.get("internal"):
+            continue
         key = f"{prefix}.{f.name}" if prefix else f.name
         tp = hints[f.name]
         if dataclasses.is_dataclass(tp):
