@@ -27,7 +27,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
-from operator import mul, truediv
+from operator import le, mul, truediv
 
 import numpy as np
 
@@ -57,6 +57,10 @@ class ControlConfig:
     nullspace_gain: float = 0.5
     posture: Vec3 = (0.0, -0.5, 1.2)
     t_lead_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        # K / L once, not per step; recomputed by dataclasses.replace.
+        object.__setattr__(self, "_k_over_l", tuple(k / lim for k, lim in zip(self.K, self.L)))
 
     @classmethod
     def from_config(cls, cfg: Config) -> "ControlConfig":
@@ -164,11 +168,10 @@ def _solve(t: Terms, ctrl: ControlConfig, b: Vec3) -> Vec7:
 
 def limit_command(v: Vec7, v_max: Vec7) -> tuple[Vec7, float]:
     """Scale v down as a whole until |v_i| <= v_max_i for every i (direction kept)."""
-    worst = max(map(truediv, map(abs, v), v_max))
-    if worst > 1.0:
-        scale = 1.0 / worst
-        return tuple(vi * scale for vi in v), scale
-    return v, 1.0
+    if all(map(le, map(abs, v), v_max)):
+        return v, 1.0
+    scale = 1.0 / max(map(truediv, map(abs, v), v_max))
+    return tuple(vi * scale for vi in v), scale
 
 
 def limit_joint_rates(q_arm: Vec3, dq: Vec3, q_min: Vec3, q_max: Vec3, dt: float) -> tuple[Vec3, bool]:
@@ -194,9 +197,11 @@ def control_step(q: Vec7, h_d: Vec3, hdot_d: Vec3, ctrl: ControlConfig, dt: floa
     t = terms(q, ctrl.arm)
     h = end_effector(q, t, ctrl.arm)
     e = (h_d[0] - h[0], h_d[1] - h[1], h_d[2] - h[2])
-    (kx, ky, kz), (lx, ly, lz) = ctrl.K, ctrl.L
-    corr = (lx * math.tanh(kx * e[0] / lx), ly * math.tanh(ky * e[1] / ly), lz * math.tanh(kz * e[2] / lz))
-    v = _solve(t, ctrl, (hdot_d[0] + corr[0], hdot_d[1] + corr[1], hdot_d[2] + corr[2]))
+    (lx, ly, lz), (gx, gy, gz) = ctrl.L, ctrl._k_over_l
+    corr = (lx * math.tanh(gx * e[0]), ly * math.tanh(gy * e[1]), lz * math.tanh(gz * e[2]))
+    b = (hdot_d[0] + corr[0], hdot_d[1] + corr[1], hdot_d[2] + corr[2])
+    iw = ctrl.w_inv_diag
+    v = solve_diagonal(t, iw, b) if iw is not None else solve_general(jacobian_from_terms(t), ctrl.w_inv, b)
     if ctrl.nullspace:
         v = _add_nullspace(v, q, t, ctrl)
     v_lim, scale = limit_command(v, ctrl.v_max)

@@ -64,13 +64,16 @@ def terms(q: Config7, arm: ArmGeometry) -> Terms:
     s23, c23 = math.sin(q2 + q3), math.cos(q2 + q3)
     b = arm.l3 * s23
     d = arm.l3 * c23
-    return Terms(math.cos(psi), math.sin(psi), math.cos(psi + q1), math.sin(psi + q1),
-                 arm.l2 * math.cos(q2) + d, arm.l2 * math.sin(q2) + b, b, d)
+    # A plain tuple in Terms' field order: building the NamedTuple costs a
+    # tenth of the whole controller step.
+    return (math.cos(psi), math.sin(psi), math.cos(psi + q1), math.sin(psi + q1),
+            arm.l2 * math.cos(q2) + d, arm.l2 * math.sin(q2) + b, b, d)
 
 
 def end_effector(q: Config7, t: Terms, arm: ArmGeometry) -> Vec3:
     """h(q) from the shared terms."""
-    return (q[0] - t.r * t.c1, q[1] - t.r * t.s1, q[2] - arm.l1 + t.a)
+    _c, _s, c1, s1, r, a, _b, _d = t
+    return (q[0] - r * c1, q[1] - r * s1, q[2] - arm.l1 + a)
 
 
 def jacobian_from_terms(t: Terms) -> Jacobian:
