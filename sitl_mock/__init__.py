@@ -1,0 +1,1 @@
+"""A pure-Python MAVLink mock autopilot with inner-loop vehicle dynamics."""
