@@ -20,7 +20,7 @@ import typing
 from dataclasses import MISSING, field
 from typing import Any
 
-__all__ = ["ConfigError", "Invalid", "param", "build", "describe"]
+__all__ = ["ConfigError", "Invalid", "param", "build", "describe", "markdown_table"]
 
 
 class ConfigError(ValueError):
@@ -76,6 +76,8 @@ def _type_name(tp: Any) -> str:
         return f"list of {_type_name(inner)}"
     if dataclasses.is_dataclass(tp):
         return "table"
+    if origin is types.UnionType or origin is typing.Union:
+        return " or ".join(_type_name(a) for a in typing.get_args(tp) if a is not type(None))
     return {float: "number", int: "integer", bool: "boolean", str: "string"}.get(tp, str(tp))
 
 
@@ -174,8 +176,20 @@ def build(cls: type, table: dict, *, file: str, prefix: str = "") -> Any:
         raise ConfigError(file, dotted(err.key), err.problem) from None
 
 
-def describe(cls: type, prefix: str = "") -> list[tuple[str, str, str, str, str]]:
-    """Rows (key, type, unit, default, doc) of every parameter, for docs."""
+def _bounds_text(meta: dict) -> str:
+    parts = []
+    for name, sym in (("min", ">="), ("gt", ">"), ("max", "<="), ("lt", "<")):
+        if meta.get(name) is not None:
+            parts.append(f"{sym} {meta[name]:g}")
+    if meta.get("choices"):
+        parts.append("one of " + ", ".join(meta["choices"]))
+    if meta.get("length"):
+        parts.append(f"{meta['length']} values")
+    return ", ".join(parts)
+
+
+def describe(cls: type, prefix: str = "") -> list[tuple[str, str, str, str, str, str]]:
+    """Rows (key, type, unit, default, bounds, doc) of every parameter, for docs."""
     rows = []
     hints = typing.get_type_hints(cls)
     for f in dataclasses.fields(cls):
@@ -186,8 +200,19 @@ def describe(cls: type, prefix: str = "") -> list[tuple[str, str, str, str, str]
         if dataclasses.is_dataclass(tp):
             rows.extend(describe(tp, key))
             continue
-        default = "required" if f.default is MISSING and f.default_factory is MISSING else (
-            f.default if f.default is not MISSING else f.default_factory())
-        meta = f.metadata or {}
-        rows.append((key, _type_name(tp), meta.get("unit", ""), repr(default), meta.get("doc", "")))
+        if f.default is MISSING and f.default_factory is MISSING:
+            default = "required"
+        else:
+            value = f.default if f.default is not MISSING else f.default_factory()
+            default = repr(list(value) if isinstance(value, tuple) else value).replace("(", "[").replace(")", "]")
+        meta = dict(f.metadata or {})
+        rows.append((key, _type_name(tp), meta.get("unit", ""), default, _bounds_text(meta), meta.get("doc", "")))
     return rows
+
+
+def markdown_table(cls: type, prefix: str = "") -> str:
+    """The parameters of a section as a Markdown table."""
+    lines = ["| key | type | unit | default | bounds | meaning |", "|---|---|---|---|---|---|"]
+    for key, tp, unit, default, bounds, doc in describe(cls, prefix):
+        lines.append(f"| `{key}` | {tp} | {unit} | `{default}` | {bounds} | {doc.replace('|', chr(92) + '|')} |")
+    return "\n".join(lines)

@@ -88,3 +88,11 @@ def test_bad_config_exits_2_and_runs_nothing(tmp_path):
     assert proc.returncode == 2
     assert "gains.K[1]" in proc.stderr and str(p) in proc.stderr
     assert proc.stdout == "" and not out.exists()
+
+
+def test_configuration_doc_is_current():
+    from pathlib import Path
+
+    from companion.config_doc import render
+    doc = Path(__file__).resolve().parent.parent / "docs" / "configuration.md"
+    assert doc.read_text() == render(), "regenerate: python -m companion.config_doc > docs/configuration.md"
