@@ -58,6 +58,8 @@ def main(argv: list[str] | None = None) -> int:
     progress = Progress(f"simulate {name}", duration)
     res = simulate(cfg, traj, duration, on_progress=progress.update)
     progress.done()
+    if res.t.size > 50_000:
+        print(f"simulate {name}: writing {res.t.size} rows and the plots ...", file=sys.stderr)
     figures = summarize(res, settle, cfg.simulation.lyapunov_tol, cfg.gains.L)
     figures.update(trajectory=name, config=cfg.source)
 
@@ -74,10 +76,10 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(figures))
     else:
         print(f"{name}: {figures['steps']} steps over {duration:g} s (config {cfg.source})")
-        print(f"  initial error  {figures['initial_error_m'] * 1e3:10.3f} mm")
-        print(f"  final error    {figures['final_error_m'] * 1e3:10.6f} mm")
-        print(f"  after {settle:g} s: rms {figures['rms_error_m'] * 1e3:.6f} mm, "
-              f"max {figures['max_error_m'] * 1e3:.6f} mm")
+        print(f"  initial error  {figures['initial_error_m'] * 1e3:.4g} mm")
+        print(f"  final error    {figures['final_error_m'] * 1e3:.3g} mm")
+        print(f"  after {settle:g} s: rms {figures['rms_error_m'] * 1e3:.3g} mm, "
+              f"max {figures['max_error_m'] * 1e3:.3g} mm")
         print(f"  V = e'e/2 increased at {figures['lyapunov_increases']} steps (tolerance "
               f"{figures['lyapunov_tol_m2']:g} m^2); saturated {figures['saturated_fraction'] * 100:.1f}% "
               f"of steps; corrective term peaked at {figures['max_corr_over_L'] * 100:.0f}% of L")
