@@ -5,6 +5,7 @@ configuration error into one clear line and exit code 2."""
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 
 from companion.params import ConfigError
@@ -39,6 +40,9 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as err:
         print(f"amm {name}: configuration error: {err}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # e.g. piped into `head`: not an error of ours
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
     except KeyboardInterrupt:
         print(f"amm {name}: interrupted", file=sys.stderr)
         return 130
