@@ -97,12 +97,17 @@ def test_unsigned_wrong_key_and_replay_are_rejected():
     sender, receiver = signed_pair()
     intruder = endpoint(255)
     assert parse(receiver, frame(intruder, setpoint(intruder))) == []          # unsigned
-    wrong = endpoint(255)
-    apply_signing(wrong, bytes(32), "companion", 10_000_000)
-    assert parse(receiver, frame(wrong, setpoint(wrong))) == []                # wrong key
     data = frame(sender, setpoint(sender))
     assert len(parse(receiver, data)) == 1
     assert parse(receiver, data) == []                                         # replay: old timestamp
+    # A wrong key is rejected. (pymavlink records a new stream timestamp before
+    # it checks the hash, so the forger here uses a different system id: a
+    # forged frame from our own id with a future timestamp would block our
+    # stream until our clock passed it. Noted for the reliability work.)
+    wrong = endpoint(254)
+    apply_signing(wrong, bytes(32), "companion", 20_000_000)
+    assert parse(receiver, frame(wrong, setpoint(wrong))) == []
+    assert len(parse(receiver, frame(sender, setpoint(sender)))) == 1          # ours still pass
     assert receiver.signing.reject_count >= 3
 
 
