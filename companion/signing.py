@@ -137,9 +137,36 @@ def unsigned_policy(flavour: str):
     return allow_unsigned
 
 
+def _keep_stream_timestamp_on_failure(mav) -> None:
+    """pymavlink records a stream's new timestamp *before* checking the hash,
+    so one forged frame with a future timestamp and our peer's ids would make
+    every genuine frame look like a replay until the peer's clock passed it.
+    The C library (what the autopilots run) records it only after the hash
+    matches; make this instance do the same."""
+    check = mav.check_signature
+    if getattr(check, "_amm_hardened", False):
+        return
+    stamps = mav.signing.stream_timestamps
+
+    def check_signature(msgbuf, src_system, src_component):
+        key = (msgbuf[-13], src_system, src_component)
+        before = stamps.get(key)
+        ok = check(msgbuf, src_system, src_component)
+        if not ok:
+            if before is None:
+                stamps.pop(key, None)
+            else:
+                stamps[key] = before
+        return ok
+
+    check_signature._amm_hardened = True
+    mav.check_signature = check_signature
+
+
 def apply_signing(mav, key: bytes, flavour: str, initial_timestamp: int, link_id: int = 0,
                   sign_outgoing: bool = True) -> None:
     """Turn signing on for a pymavlink ``MAVLink`` object (or a mavutil connection's ``.mav``)."""
+    _keep_stream_timestamp_on_failure(mav)
     mav.signing.secret_key = key
     mav.signing.sign_outgoing = sign_outgoing
     mav.signing.allow_unsigned_callback = unsigned_policy(flavour)

@@ -100,13 +100,12 @@ def test_unsigned_wrong_key_and_replay_are_rejected():
     data = frame(sender, setpoint(sender))
     assert len(parse(receiver, data)) == 1
     assert parse(receiver, data) == []                                         # replay: old timestamp
-    # A wrong key is rejected. (pymavlink records a new stream timestamp before
-    # it checks the hash, so the forger here uses a different system id: a
-    # forged frame from our own id with a future timestamp would block our
-    # stream until our clock passed it. Noted for the reliability work.)
-    wrong = endpoint(254)
-    apply_signing(wrong, bytes(32), "companion", 20_000_000)
-    assert parse(receiver, frame(wrong, setpoint(wrong))) == []
+    # A forged frame with our ids, a wrong key and a far-future timestamp is
+    # rejected, and does not make our next genuine frame look like a replay
+    # (plain pymavlink would: it records the timestamp before the hash check).
+    forger = endpoint(255)
+    apply_signing(forger, bytes(32), "companion", 10_000_000 + 10**9)
+    assert parse(receiver, frame(forger, setpoint(forger))) == []
     assert len(parse(receiver, frame(sender, setpoint(sender)))) == 1          # ours still pass
     assert receiver.signing.reject_count >= 3
 
