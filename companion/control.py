@@ -204,6 +204,8 @@ def control_step(q: Vec7, h_d: Vec3, hdot_d: Vec3, ctrl: ControlConfig, dt: floa
     v = solve_diagonal(t, iw, b) if iw is not None else solve_general(jacobian_from_terms(t), ctrl.w_inv, b)
     if ctrl.nullspace:
         v = _add_nullspace(v, q, t, ctrl)
+    if not math.isfinite(sum(v)):  # finite but absurd input overflowed
+        return hold("command not finite: state or reference out of range", h_d)
     v_lim, scale = limit_command(v, ctrl.v_max)
     dq, cut = limit_joint_rates(q[4:], v_lim[4:], ctrl.joint_min, ctrl.joint_max, dt)
     if cut:

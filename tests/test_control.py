@@ -168,3 +168,17 @@ def test_bad_input_gives_a_hold_with_its_reason(bad):
 
 def test_gains_section_defaults_are_valid():
     assert GainsConfig().nullspace == NullSpaceConfig()
+
+
+any_float = st.floats(allow_nan=True, allow_infinity=True)
+
+
+@given(st.tuples(*[any_float] * 7), st.tuples(*[any_float] * 3), st.tuples(*[any_float] * 3),
+       st.one_of(any_float, st.just(0.02)))
+def test_no_input_makes_the_step_raise_or_command_beyond_limits(q, h_d, hdot_d, dt):
+    ctrl = ControlConfig.from_config(Config())
+    out = control_step(q, h_d, hdot_d, ctrl, dt)
+    assert all(math.isfinite(x) for x in out.v)
+    assert all(abs(x) <= m * (1 + 1e-12) for x, m in zip(out.v, ctrl.v_max))
+    if not out.ok:
+        assert out.v == (0.0,) * 7
