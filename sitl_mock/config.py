@@ -1,0 +1,182 @@
+"""The mock's declared parameters: every tunable once, with unit, default and bounds.
+
+Sections mirror ``config/mock.toml``. The ones a ground station may change at
+run time are also exposed as MAVLink parameters (:data:`MAV_PARAMS`), under
+the names the real autopilots use where one exists (``GUID_TIMEOUT``,
+``COM_OF_LOSS_T``) and ``SIM_*`` names for the model's constants.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from companion.params import Invalid, build, param
+from companion.tomlfile import read_toml, resolve
+
+__all__ = ["DynamicsParams", "WindParams", "NoiseParams", "ServoParams", "AutopilotParams",
+           "FaultParams", "MockConfig", "load_config", "MAV_PARAMS"]
+
+
+@dataclass(frozen=True)
+class DynamicsParams:
+    """Rigid body, actuators and the autopilot's inner (velocity/attitude) loops."""
+    physics_rate_hz: float = param(400.0, unit="Hz", min=50.0, max=2000.0,
+                                   doc="fixed integration step rate (RK4)")
+    mass_kg: float = param(2.5, unit="kg", gt=0.0, doc="vehicle mass incl. arm")
+    gravity: float = param(9.80665, unit="m/s^2", gt=0.0)
+    thrust_to_weight: float = param(2.0, unit="1", min=1.05, max=10.0,
+                                    doc="maximum thrust / weight")
+    motor_tau_s: float = param(0.147, unit="s", gt=0.0, max=1.0, doc="thrust first-order lag (motors + vertical accel loop)")
+    att_omega_rad_s: float = param(19.8, unit="rad/s", gt=0.0, max=100.0,
+                                   doc="attitude loop natural frequency (second order)")
+    att_zeta: float = param(1.0, unit="1", min=0.3, max=3.0, doc="attitude loop damping")
+    tilt_max_deg: float = param(30.0, unit="deg", gt=0.0, max=80.0, doc="ANGLE_MAX")
+    yaw_omega_rad_s: float = param(5.58, unit="rad/s", gt=0.0, max=100.0,
+                                   doc="yaw-rate loop natural frequency (second order)")
+    yaw_zeta: float = param(0.43, unit="1", min=0.1, max=3.0, doc="yaw-rate loop damping")
+    yaw_accel_max: float = param(10.1, unit="rad/s^2", gt=0.0, doc="ATC_ACCEL_Y_MAX")
+    yaw_rate_max: float = param(3.14, unit="rad/s", gt=0.0, doc="yaw-rate command limit")
+    drag_lin: float = param(0.25, unit="N/(m/s)", min=0.0, doc="linear drag coefficient")
+    drag_quad: float = param(0.10, unit="N/(m/s)^2", min=0.0, doc="quadratic drag coefficient")
+    # Inner loop (ArduCopter-like position controller + setpoint shaper).
+    accel_xy_max: float = param(2.5, unit="m/s^2", gt=0.0, doc="WPNAV_ACCEL")
+    jerk_xy_max: float = param(4.7, unit="m/s^3", gt=0.0, doc="PSC_JERK_XY")
+    accel_z_max: float = param(1.07, unit="m/s^2", gt=0.0, doc="WPNAV_ACCEL_Z (guided vertical acceleration)")
+    jerk_z_max: float = param(5.7, unit="m/s^3", gt=0.0, doc="PSC_JERK_Z")
+    speed_xy_max: float = param(10.0, unit="m/s", gt=0.0, doc="horizontal speed limit")
+    speed_up_max: float = param(2.5, unit="m/s", gt=0.0, doc="WPNAV_SPEED_UP")
+    speed_dn_max: float = param(1.5, unit="m/s", gt=0.0, doc="WPNAV_SPEED_DN")
+    kp_pos_xy: float = param(0.56, unit="1/s", min=0.0, doc="PSC_POSXY_P")
+    kp_vel_xy: float = param(1.75, unit="1/s", min=0.0, doc="PSC_VELXY_P")
+    ki_vel_xy: float = param(2.2, unit="1/s^2", min=0.0, doc="PSC_VELXY_I")
+    kp_pos_z: float = param(1.12, unit="1/s", min=0.0, doc="PSC_POSZ_P")
+    kp_vel_z: float = param(1.35, unit="1/s", min=0.0, doc="PSC_VELZ_P")
+    ki_vel_z: float = param(0.05, unit="1/s^2", min=0.0, doc="integrator of the vertical loop")
+    land_speed: float = param(0.5, unit="m/s", gt=0.0, doc="LAND_SPEED")
+
+    def __post_init__(self) -> None:
+        if self.att_zeta < 1.0 and self.tilt_max_deg > 60.0:
+            raise Invalid("att_zeta", "an underdamped attitude loop needs tilt_max_deg <= 60")
+
+
+@dataclass(frozen=True)
+class WindParams:
+    steady_ned: tuple[float, ...] = param((0.0, 0.0, 0.0), unit="m/s", length=3,
+                                          doc="steady wind velocity, NED")
+    gust_std: float = param(0.0, unit="m/s", min=0.0, doc="gust standard deviation per axis")
+    gust_tau_s: float = param(2.0, unit="s", gt=0.0, doc="gust correlation time (Gauss-Markov)")
+    seed: int = param(1, min=0)
+
+
+@dataclass(frozen=True)
+class NoiseParams:
+    pos_std: float = param(0.0, unit="m", min=0.0)
+    vel_std: float = param(0.0, unit="m/s", min=0.0)
+    att_std: float = param(0.0, unit="rad", min=0.0)
+    seed: int = param(2, min=0)
+
+
+@dataclass(frozen=True)
+class ServoParams:
+    slew_pwm_s: float = param(2000.0, unit="us/s", gt=0.0, doc="servo slew-rate limit")
+    tau_s: float = param(0.02, unit="s", gt=0.0, doc="servo first-order lag")
+    update_hz: float = param(50.0, unit="Hz", gt=0.0, doc="output update rate")
+
+
+@dataclass(frozen=True)
+class AutopilotParams:
+    profile: str = param("ardupilot", choices=("ardupilot", "px4"))
+    sysid: int = param(1, min=1, max=255)
+    compid: int = param(1, min=1, max=255)
+    home: tuple[float, ...] = param((-35.363261, 149.165230, 584.0), length=3,
+                                    doc="home latitude deg, longitude deg, altitude m AMSL")
+    origin_delay_s: float = param(20.0, unit="s", min=0.0,
+                                  doc="boot to estimator origin (LOCAL_POSITION_NED starts)")
+    prearm_delay_s: float = param(27.0, unit="s", min=0.0, doc="boot to pre-arm checks passing")
+    guid_timeout_s: float = param(3.0, unit="s", min=0.1, max=5.0, doc="GUID_TIMEOUT (ArduPilot)")
+    offboard_loss_s: float = param(1.0, unit="s", min=0.0, max=60.0, doc="COM_OF_LOSS_T (PX4)")
+    offboard_min_rate_hz: float = param(2.0, unit="Hz", gt=0.0,
+                                        doc="PX4: setpoint rate needed to enter OFFBOARD")
+    offboard_warmup_s: float = param(1.0, unit="s", min=0.0,
+                                     doc="PX4: setpoints must have streamed this long")
+    disarm_delay_s: float = param(1.0, unit="s", min=0.0, doc="landed to auto-disarm")
+    takeoff_spool_s: float = param(1.0, unit="s", min=0.0, doc="motor spool-up before a take-off climbs")
+    takeoff_speed: float = param(1.0, unit="m/s", gt=0.0, doc="take-off climb rate")
+    rtl_alt_m: float = param(15.0, unit="m", min=0.0, doc="RTL_ALT")
+    reboot_gap_s: float = param(2.0, unit="s", min=0.0, doc="heartbeat gap of a reboot")
+
+
+@dataclass(frozen=True)
+class FaultParams:
+    """Link and vehicle faults (all off by default). Times are simulated seconds."""
+    seed: int = param(3, min=0)
+    loss: float = param(0.0, min=0.0, max=1.0, doc="packet loss probability, each direction")
+    delay_s: float = param(0.0, unit="s", min=0.0, doc="fixed one-way delay")
+    jitter_s: float = param(0.0, unit="s", min=0.0, doc="uniform extra delay 0..jitter")
+    duplicate: float = param(0.0, min=0.0, max=1.0, doc="duplication probability")
+    corrupt: float = param(0.0, min=0.0, max=1.0, doc="probability of one bit flipped")
+    cut_at_s: float = param(-1.0, unit="s", doc="link cut at (negative: never)")
+    restore_at_s: float = param(-1.0, unit="s", doc="link restored at (negative: never)")
+    reboot_at_s: float = param(-1.0, unit="s", doc="autopilot reboot at (negative: never)")
+    pilot_mode_at_s: float = param(-1.0, unit="s", doc="pilot changes mode at (negative: never)")
+    pilot_mode: str = param("LOITER", doc="mode the pilot selects")
+    estimate_fail_at_s: float = param(-1.0, unit="s", doc="position estimate fails at")
+    estimate_fail: str = param("stale", choices=("stale", "nan"))
+
+
+@dataclass(frozen=True)
+class MockConfig:
+    dynamics: DynamicsParams = param(DynamicsParams())
+    wind: WindParams = param(WindParams())
+    noise: NoiseParams = param(NoiseParams())
+    servo: ServoParams = param(ServoParams())
+    autopilot: AutopilotParams = param(AutopilotParams())
+    faults: FaultParams = param(FaultParams())
+
+
+def load_config(path: str | Path | None = None) -> MockConfig:
+    """The shipped ``mock.toml`` or the given file, checked (ConfigError on fault)."""
+    file = resolve(path if path is not None else "mock.toml")
+    return build(MockConfig, read_toml(file), file=str(file))
+
+
+def with_changes(cfg: MockConfig, section: str, **changes) -> MockConfig:
+    """A copy of ``cfg`` with fields of one section replaced (tests, CLI)."""
+    return dataclasses.replace(cfg, **{section: dataclasses.replace(getattr(cfg, section), **changes)})
+
+
+# MAVLink parameter name -> (section, field). Names are at most 16 characters.
+MAV_PARAMS: dict[str, tuple[str, str]] = {
+    "GUID_TIMEOUT": ("autopilot", "guid_timeout_s"),
+    "COM_OF_LOSS_T": ("autopilot", "offboard_loss_s"),
+    "ANGLE_MAX": ("dynamics", "tilt_max_deg"),        # ArduPilot uses centidegrees; see params_proto
+    "WPNAV_ACCEL": ("dynamics", "accel_xy_max"),      # cm/s^2 on the wire
+    "PSC_JERK_XY": ("dynamics", "jerk_xy_max"),
+    "PSC_JERK_Z": ("dynamics", "jerk_z_max"),
+    "PSC_POSXY_P": ("dynamics", "kp_pos_xy"),
+    "PSC_VELXY_P": ("dynamics", "kp_vel_xy"),
+    "PSC_VELXY_I": ("dynamics", "ki_vel_xy"),
+    "PSC_POSZ_P": ("dynamics", "kp_pos_z"),
+    "PSC_VELZ_P": ("dynamics", "kp_vel_z"),
+    "LAND_SPEED": ("dynamics", "land_speed"),         # cm/s on the wire
+    "SIM_MASS": ("dynamics", "mass_kg"),
+    "SIM_TWR": ("dynamics", "thrust_to_weight"),
+    "SIM_MOT_TAU": ("dynamics", "motor_tau_s"),
+    "SIM_ATT_WN": ("dynamics", "att_omega_rad_s"),
+    "SIM_ATT_ZETA": ("dynamics", "att_zeta"),
+    "SIM_YAW_WN": ("dynamics", "yaw_omega_rad_s"),
+    "SIM_YAW_ZETA": ("dynamics", "yaw_zeta"),
+    "ATC_ACCEL_Y_MAX": ("dynamics", "yaw_accel_max"),
+    "SIM_DRAG_LIN": ("dynamics", "drag_lin"),
+    "SIM_DRAG_QUAD": ("dynamics", "drag_quad"),
+    "SIM_SRV_SLEW": ("servo", "slew_pwm_s"),
+    "SIM_SRV_TAU": ("servo", "tau_s"),
+    "SIM_GUST_STD": ("wind", "gust_std"),
+}
+
+# Wire scale of the ArduPilot-unit parameters (value on the wire = SI * scale).
+MAV_SCALE: dict[str, float] = {"ANGLE_MAX": 100.0, "WPNAV_ACCEL": 100.0, "LAND_SPEED": 100.0}
+

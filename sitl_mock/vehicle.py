@@ -1,0 +1,80 @@
+"""MockVehicle: the mock autopilot as a sans-I/O byte machine.
+
+``feed(data, now_s)`` parses MAVLink bytes (pymavlink's generated parser,
+``parse_buffer``) and hands each message to the autopilot logic;
+``advance(now_s)`` steps simulated time and returns the encoded outgoing
+frames. Nothing here touches a socket or a clock: the lockstep harness,
+the benchmarks and the socket server all drive this same object.
+
+MAVLink 2 is set explicitly on the encoder (pymavlink's mavutil flips a
+process-wide environment variable when it sees a v2 packet; we do not
+depend on it), and we import the ``ardupilotmega`` v2 dialect by name.
+"""
+
+from __future__ import annotations
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from sitl_mock.autopilot import Autopilot, Status
+from sitl_mock.config import MockConfig, load_config
+
+__all__ = ["MockVehicle", "new_codec"]
+
+
+def new_codec(sysid: int, compid: int) -> mavlink.MAVLink:
+    """A file-less MAVLink 2 encoder/decoder."""
+    mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+    mav.WIRE_PROTOCOL_VERSION = "2.0"
+    mav.robust_parsing = True
+    return mav
+
+
+class MockVehicle:
+    """Bytes in, bytes out, time as an argument.
+
+    Counters: ``rx_msgs`` decoded, ``rx_bad`` frames rejected (bad CRC or
+    garbage), ``tx_msgs`` encoded.
+    """
+
+    def __init__(self, cfg: MockConfig | None = None, now_s: float = 0.0,
+                 unix_epoch_s: float = 1.7672256e9) -> None:
+        self.cfg = cfg if cfg is not None else load_config()
+        self.autopilot = Autopilot(self.cfg, now_s, unix_epoch_s)
+        self.codec = new_codec(self.cfg.autopilot.sysid, self.cfg.autopilot.compid)
+        self._pending: list = []
+        self.rx_msgs = 0
+        self.rx_bad = 0
+        self.tx_msgs = 0
+        self.now_s = now_s
+
+    def feed(self, data: bytes, now_s: float) -> None:
+        """Received bytes (any chunking) at simulated time ``now_s``."""
+        self._pending.extend(self.autopilot.advance(now_s))
+        self.now_s = max(self.now_s, now_s)
+        msgs = self.codec.parse_buffer(data) or []
+        for m in msgs:
+            if m.get_type() == "BAD_DATA":
+                self.rx_bad += 1
+                continue
+            self.rx_msgs += 1
+            self._pending.extend(self.autopilot.handle(m, now_s))
+        # parse errors that never produce a message (CRC) are counted by pymavlink
+        self.rx_bad_crc = self.codec.total_receive_errors
+
+    def advance(self, now_s: float) -> bytes:
+        """Step to ``now_s``; the frames produced since the last call, concatenated."""
+        return b"".join(self.advance_frames(now_s))
+
+    def advance_frames(self, now_s: float) -> list[bytes]:
+        """Like :meth:`advance`, one ``bytes`` per MAVLink frame (for the fault layer)."""
+        msgs = self._pending
+        self._pending = []
+        msgs.extend(self.autopilot.advance(now_s))
+        self.now_s = max(self.now_s, now_s)
+        codec = self.codec
+        out = [m.pack(codec) for m in msgs]
+        self.tx_msgs += len(out)
+        return out
+
+    def status(self) -> Status:
+        return self.autopilot.status()
