@@ -105,6 +105,7 @@ class Autopilot:
         self.estimate_fault: str | None = None
         self.rebooting_until = -math.inf
         self._src = (0, 0)
+        self._motors: list[int] | None = None
         self.boot(now_s)
 
     # ----------------------------------------------------------------- state
@@ -250,6 +251,7 @@ class Autopilot:
         x = self.vehicle.x
         self.vehicle.x = [x[0], x[1], 0.0] + [0.0] * (len(x) - 3)
         self.vehicle.landed = True
+        self.vehicle._truth = None
         self.boot(self.rebooting_until)
         self.outbox = []
 
@@ -335,13 +337,21 @@ class Autopilot:
         rate = self.cfg.dynamics.land_speed if alt < ARDUPILOT_LAND_ALT_LOW else self.cfg.dynamics.speed_dn_max
         return Demand(kind="vel", vel_ned=(0.0, 0.0, rate), descent_max=rate)
 
-    def _outputs_motors(self) -> None:
-        thr = self.vehicle.truth().thrust_ratio if self.armed else 0.0
-        pwm = 1000.0 + 1000.0 * thr if self.armed else 1000.0
+    def _motor_outputs(self) -> list[int]:
+        out = []
         for n in range(1, 17):
             fn = self.params.output_function(n)
             if (self._is_ap and 33 <= fn <= 40) or (not self._is_ap and 101 <= fn <= 108):
-                self.servos.set_direct(n, pwm)
+                out.append(n)
+        return out
+
+    def _outputs_motors(self) -> None:
+        thr = self.vehicle.truth().thrust_ratio if self.armed else 0.0
+        pwm = 1000.0 + 1000.0 * thr if self.armed else 1000.0
+        if self._motors is None:
+            self._motors = self._motor_outputs()
+        for n in self._motors:
+            self.servos.set_direct(n, pwm)
 
     # -------------------------------------------------------------- modes
     def _enter_mode(self, name: str, t: float) -> None:
@@ -620,6 +630,7 @@ class Autopilot:
         name = _param_id(m.param_id)
         if name not in self.params.names:
             return []
+        self._motors = None             # an output function may have changed
         try:
             cfg = self.params.set(name, float(m.param_value))
         except ConfigError as err:

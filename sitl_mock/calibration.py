@@ -70,6 +70,7 @@ def hovering_vehicle(p: DynamicsParams, alt: float, yaw: float) -> Vehicle:
     v.x[THRUST] = p.gravity
     v.x[YAW] = yaw
     v.landed = False
+    v._truth = None
     v.inner.reset((0.0, 0.0, -alt), yaw)
     return v
 

@@ -360,6 +360,8 @@ class Vehicle:
         self.wind = Wind(wind or WindParams())
         self.landed = True
         self.u = (0.0, 0.0, 0.0, 0.0)
+        self._truth: VehicleTruth | None = None
+        self._truth_step = -1
 
     @property
     def t(self) -> float:
@@ -397,6 +399,7 @@ class Vehicle:
             self.landed = False
         self.x = x
         self.steps += 1
+        self._truth = None
 
     def advance_to(self, t_s: float, d: Demand) -> None:
         target = int(math.floor(t_s / self.h + 1e-9))
@@ -404,6 +407,13 @@ class Vehicle:
             self.step(d)
 
     def truth(self) -> VehicleTruth:
+        if self._truth is not None and self._truth_step == self.steps:
+            return self._truth
+        self._truth = tr = self._make_truth()
+        self._truth_step = self.steps
+        return tr
+
+    def _make_truth(self) -> VehicleTruth:
         x = self.x
         c = self.c
         # Body rates FRD from Euler rates (small-angle-exact enough for telemetry).

@@ -1,0 +1,124 @@
+"""The PX4 profile: OFFBOARD entry and loss failsafe, frames, DO_SET_ACTUATOR, params."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as M
+
+from conftest import acks, fast_config, fly_to, setpoint, texts
+from sitl_mock.profiles import PX4, px4_custom_mode
+
+pytestmark = pytest.mark.timeout(60)
+OFFBOARD = px4_custom_mode(6)
+
+
+def test_custom_mode_encoding():
+    assert PX4.modes["OFFBOARD"] == 6 << 16
+    assert PX4.modes["AUTO.LOITER"] == (4 << 16) | (3 << 24)
+    assert PX4.modes["AUTO.LAND"] == (4 << 16) | (6 << 24)
+    assert PX4.modes["AUTO.RTL"] == (4 << 16) | (5 << 24)
+    assert PX4.modes["AUTO.TAKEOFF"] == (4 << 16) | (2 << 24)
+    assert PX4.modes["POSCTL"] == 3 << 16
+
+
+def _px4_flying(make_gcs, **kw):
+    gcs = make_gcs(fast_config("px4", **kw))
+    fly_to(gcs, 4.0)
+    return gcs, gcs.link.autopilot
+
+
+def test_takeoff_then_loiter(make_gcs):
+    gcs, ap = _px4_flying(make_gcs)
+    assert ap.mode == "AUTO.LOITER"
+    hb = gcs.wait("HEARTBEAT", 1.5)
+    assert hb.autopilot == M.MAV_AUTOPILOT_PX4 and hb.custom_mode == PX4.modes["AUTO.LOITER"]
+
+
+def test_offboard_refused_without_prior_stream(make_gcs):
+    gcs, ap = _px4_flying(make_gcs)
+    gcs.command(M.MAV_CMD_DO_SET_MODE, 1, 6, 0)
+    got = gcs.run(0.1)
+    assert acks(got, M.MAV_CMD_DO_SET_MODE) == [M.MAV_RESULT_TEMPORARILY_REJECTED]
+    assert any("Offboard" in t for t in texts(got))
+    # 0.5 s of stream is not enough either
+    gcs.run(0.5, 0.05, each=lambda t: gcs.send(setpoint()))
+    gcs.command(M.MAV_CMD_DO_SET_MODE, 1, 6, 0)
+    assert acks(gcs.run(0.05), M.MAV_CMD_DO_SET_MODE) == [M.MAV_RESULT_TEMPORARILY_REJECTED]
+    # too slow a stream (1 Hz) for 3 s is not enough
+    gcs.run(2.0, 0.05)
+    gcs.run(3.0, 1.0, each=lambda t: gcs.send(setpoint()))
+    gcs.send(M.MAVLink_set_mode_message(1, 1, OFFBOARD))
+    assert acks(gcs.run(0.05)) == [M.MAV_RESULT_TEMPORARILY_REJECTED]
+    # 10 Hz for 1.2 s: accepted
+    gcs.run(1.2, 0.1, each=lambda t: gcs.send(setpoint(vel=(0.0, 1.0, 0.0))))
+    gcs.send(M.MAVLink_set_mode_message(1, 1, OFFBOARD))
+    assert acks(gcs.run(0.05)) == [M.MAV_RESULT_ACCEPTED]
+    assert ap.mode == "OFFBOARD"
+    gcs.run(3.0, 0.1, each=lambda t: gcs.send(setpoint(vel=(0.0, 1.0, 0.0))))
+    assert ap.truth().vel_ned[1] == pytest.approx(1.0, abs=0.1)
+
+
+def test_offboard_loss_failsafe(make_gcs):
+    gcs, ap = _px4_flying(make_gcs)
+    gcs.run(1.5, 0.05, each=lambda t: gcs.send(setpoint(vel=(1.0, 0.0, 0.0))))
+    gcs.command(M.MAV_CMD_DO_SET_MODE, 1, 6, 0)
+    gcs.run(1.0, 0.05, each=lambda t: gcs.send(setpoint(vel=(1.0, 0.0, 0.0))))
+    assert ap.mode == "OFFBOARD"
+    got = gcs.run(0.9)
+    assert ap.mode == "OFFBOARD"            # COM_OF_LOSS_T = 1 s not yet
+    got += gcs.run(0.3)
+    assert ap.mode == "AUTO.LOITER"
+    assert any("offboard" in t.lower() for t in texts(got))
+    gcs.run(3.0)
+    assert math.hypot(*ap.truth().vel_ned[:2]) < 0.1
+
+
+def test_px4_frames_and_per_axis_mask(make_gcs):
+    gcs, ap = _px4_flying(make_gcs)
+    stream = lambda sp: gcs.run(1.2, 0.05, each=lambda t: gcs.send(sp))
+    stream(setpoint())
+    gcs.command(M.MAV_CMD_DO_SET_MODE, 1, 6, 0)
+    # LOCAL_OFFSET_NED is not a PX4 frame: dropped -> after COM_OF_LOSS_T it fails safe.
+    gcs.run(2.0, 0.05, each=lambda t: gcs.send(setpoint(vel=(1.0, 0.0, 0.0), frame=M.MAV_FRAME_LOCAL_OFFSET_NED)))
+    assert ap.mode == "AUTO.LOITER" and abs(ap.truth().vel_ned[0]) < 0.3
+    # Per-axis: vx, vy velocity + z position (mask 0x0DE3 ignores x, y pos and vz, acc, yaw)
+    stream(setpoint(vel=(0.0, 1.0, 0.0), pos=(0.0, 0.0, -6.0), mask=0x0DE3))
+    gcs.command(M.MAV_CMD_DO_SET_MODE, 1, 6, 0)
+    gcs.run(6.0, 0.05, each=lambda t: gcs.send(setpoint(vel=(0.0, 1.0, 0.0), pos=(0.0, 0.0, -6.0), mask=0x0DE3)))
+    tr = ap.truth()
+    assert ap.mode == "OFFBOARD"
+    assert tr.vel_ned[1] == pytest.approx(1.0, abs=0.1) and tr.pos_ned[2] == pytest.approx(-6.0, abs=0.3)
+
+
+def test_do_set_actuator_and_no_do_set_servo(make_gcs):
+    gcs = make_gcs(fast_config("px4"))
+    gcs.set_interval(M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, 50)
+    gcs.command(M.MAV_CMD_DO_SET_SERVO, 9, 1500)
+    assert acks(gcs.run(0.1), M.MAV_CMD_DO_SET_SERVO) == [M.MAV_RESULT_UNSUPPORTED]
+    nan = float("nan")
+    gcs.command(M.MAV_CMD_DO_SET_ACTUATOR, 0.5, nan, -1.0, nan, nan, nan, 0)
+    got = gcs.run(1.0)
+    assert acks(got, M.MAV_CMD_DO_SET_ACTUATOR) == [M.MAV_RESULT_ACCEPTED]
+    sor = [m for m in got if m.get_type() == "SERVO_OUTPUT_RAW"][-1]
+    assert (sor.servo9_raw, sor.servo10_raw, sor.servo11_raw) == (1750, 0, 1000)
+    gcs.command(M.MAV_CMD_DO_SET_ACTUATOR, 2.0, nan, nan, nan, nan, nan, 0)
+    assert acks(gcs.run(0.1), M.MAV_CMD_DO_SET_ACTUATOR) == [M.MAV_RESULT_DENIED]
+
+
+def test_px4_params(make_gcs):
+    gcs = make_gcs(fast_config("px4"))
+    gcs.send(M.MAVLink_param_request_list_message(1, 1))
+    names = {m.param_id for m in gcs.run(0.1) if m.get_type() == "PARAM_VALUE"}
+    assert "COM_OF_LOSS_T" in names and "GUID_TIMEOUT" not in names
+    assert "PWM_AUX_FUNC1" in names and "SERVO9_FUNCTION" not in names
+
+
+def test_px4_arming_refused_before_ready(make_gcs):
+    gcs = make_gcs(fast_config("px4", prearm_delay_s=3.0))
+    gcs.run(0.5)
+    gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    got = gcs.run(0.1)
+    assert acks(got, M.MAV_CMD_COMPONENT_ARM_DISARM) == [M.MAV_RESULT_TEMPORARILY_REJECTED]
+    assert texts(got)
