@@ -106,6 +106,7 @@ class Autopilot:
         self.rebooting_until = -math.inf
         self._src = (0, 0)
         self._motors: list[int] | None = None
+        self._after_reboot: list = []
         self.boot(now_s)
 
     # ----------------------------------------------------------------- state
@@ -183,7 +184,7 @@ class Autopilot:
         if self.outbox:
             out.extend(self.outbox)
             self.outbox = []
-        return out if now_s >= self.rebooting_until else []
+        return out
 
     def _tick(self, t: float) -> None:
         ap = self.ap
@@ -193,6 +194,9 @@ class Autopilot:
         if t < self.rebooting_until:
             self.demand = Demand(kind="off")
             return
+        if self._after_reboot:
+            self.outbox.extend(self._after_reboot)
+            self._after_reboot = []
         up = t - self.boot_s
         if not self.origin and up >= ap.origin_delay_s:
             self.origin = True
@@ -252,7 +256,9 @@ class Autopilot:
         self.vehicle.x = [x[0], x[1], 0.0] + [0.0] * (len(x) - 3)
         self.vehicle.landed = True
         self.vehicle._truth = None
+        self.outbox = []
         self.boot(self.rebooting_until)
+        self._after_reboot = self.outbox      # the boot banner, once the gap is over
         self.outbox = []
 
     def pilot_mode(self, mode: str, now_s: float) -> None:
