@@ -107,7 +107,7 @@ def test_reboot_resets_state_with_heartbeat_gap():
     gaps = [b - a for a, b in zip(hbs, hbs[1:])]
     assert max(gaps) == pytest.approx(3.0, abs=0.1)        # gap of 2 s + the 1 s period
     assert not ap.armed and ap.mode == "STABILIZE"
-    after = [m for m in got if m._t > 22.0]
+    after = [m for m in got if m._t > 21.9]
     assert not [m for m in after if m.get_type() == "ATTITUDE"]   # stream intervals reset
     hb_after = [m for m in after if m.get_type() == "HEARTBEAT"][0]
     assert hb_after.custom_mode == 0
