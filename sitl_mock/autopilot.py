@@ -26,7 +26,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from companion.frames import frd_to_ned
 from companion.params import ConfigError
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -35,6 +34,7 @@ from sitl_mock.config import MockConfig
 from sitl_mock.dynamics import Demand, Sensors, Vehicle, VehicleTruth
 from sitl_mock.params_proto import PX4_ACTUATOR_SET_FUNCTION, SERVO_FREE_FUNCTIONS, ParamTable
 from sitl_mock.servos import Servos
+from sitl_mock.setpoints import GuidedTarget, parse_ardupilot, parse_px4
 from sitl_mock.telemetry import DATA_STREAMS, STREAMABLE, Scheduler, ned_to_global
 
 __all__ = ["Autopilot", "Status", "GuidedTarget"]
@@ -47,12 +47,6 @@ PX4_TAKEOFF_ALT = 2.5           # MIS_TAKEOFF_ALT
 ARDUPILOT_LAND_ALT_LOW = 10.0   # LAND_ALT_LOW: below it, descend at LAND_SPEED
 FORCE_MAGIC = 21196             # param2 of ARM_DISARM that skips the checks
 
-_MASK_POS = 0x7
-_MASK_VEL = 0x38
-_MASK_ACC = 0x1C0
-_MASK_FORCE = 0x200
-_MASK_YAW = 0x400
-_MASK_YAW_RATE = 0x800
 
 
 @dataclass(frozen=True)
@@ -65,25 +59,6 @@ class Status:
     pos_ned: tuple[float, float, float]
     vel_ned: tuple[float, float, float]
     yaw_ned: float
-
-
-@dataclass(frozen=True)
-class GuidedTarget:
-    """A setpoint as the autopilot understood it, NED earth frame, SI."""
-    kind: str                                   # "pos", "vel", "posvel", "accel", "stop"
-    pos_ned: tuple[float, float, float] | None = None
-    vel_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    accel_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    yaw_ned: float | None = None
-    yaw_rate_ned: float = 0.0
-    face_travel: bool = False
-    type_mask: int = 0
-    # PX4 per-axis semantics: which axes hold position (others follow velocity).
-    pos_axes: tuple[bool, bool, bool] = (False, False, False)
-
-
-def _finite(*vals: float) -> bool:
-    return all(math.isfinite(v) for v in vals)
 
 
 class Autopilot:
@@ -504,7 +479,7 @@ class Autopilot:
         if len(self.sp_times) > 200:
             del self.sp_times[:100]
         tr = self.vehicle.truth()
-        target = (self._parse_ap if self._is_ap else self._parse_px4)(m, tr)
+        target = (parse_ardupilot if self._is_ap else parse_px4)(m, tr.pos_ned, tr.yaw)
         if self.profile.behaviour.get(self.mode) != P.GUIDED:
             if not self._is_ap and target is not None:
                 self.guided = target         # PX4 keeps the latest for OFFBOARD entry
@@ -520,97 +495,6 @@ class Autopilot:
         self.guided = target
         self.last_sp_s = t
         return []
-
-    def _parse_ap(self, m, tr: VehicleTruth) -> GuidedTarget | None:
-        """ArduCopter's reading of SET_POSITION_TARGET_LOCAL_NED (GCS_Mavlink.cpp)."""
-        mask, frame = m.type_mask, m.coordinate_frame
-        if frame not in self.profile.frames:
-            return GuidedTarget(kind="stop")          # "input is not valid so stop"
-        pos_ign = bool(mask & _MASK_POS)              # one bit ignores the group
-        vel_ign = bool(mask & _MASK_VEL)
-        acc_ign = bool(mask & _MASK_ACC)
-        yaw_ign = bool(mask & _MASK_YAW)
-        rate_ign = bool(mask & _MASK_YAW_RATE)
-        if mask & _MASK_FORCE and not acc_ign:
-            return None                               # force not supported: dropped
-        body = frame in (M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED)
-        offset = frame in (M.MAV_FRAME_LOCAL_OFFSET_NED, M.MAV_FRAME_BODY_NED,
-                           M.MAV_FRAME_BODY_OFFSET_NED)
-        pos = vel = acc = None
-        if not pos_ign:
-            if not _finite(m.x, m.y, m.z):
-                return GuidedTarget(kind="stop")
-            pos = (m.x, m.y, m.z)
-            if body:
-                pos = frd_to_ned(pos, tr.yaw)         # heading only, z stays earth-frame
-            if offset:
-                pos = (pos[0] + tr.pos_ned[0], pos[1] + tr.pos_ned[1], pos[2] + tr.pos_ned[2])
-        if not vel_ign:
-            if not _finite(m.vx, m.vy, m.vz):
-                return GuidedTarget(kind="stop")
-            vel = (m.vx, m.vy, m.vz)
-            if body:
-                vel = frd_to_ned(vel, tr.yaw)
-        if not acc_ign:
-            if not _finite(m.afx, m.afy, m.afz):
-                return GuidedTarget(kind="stop")
-            acc = (m.afx, m.afy, m.afz)
-            if body:
-                acc = frd_to_ned(acc, tr.yaw)
-        yaw = None
-        if not yaw_ign and math.isfinite(m.yaw):
-            yaw = m.yaw + (tr.yaw if body else 0.0)
-        rate = m.yaw_rate if not rate_ign and math.isfinite(m.yaw_rate) else 0.0
-        face = yaw_ign and rate_ign
-        common = dict(yaw_ned=yaw, yaw_rate_ned=rate, face_travel=face, type_mask=mask)
-        if pos is not None and vel is not None:
-            return GuidedTarget(kind="posvel", pos_ned=pos, vel_ned=vel,
-                                accel_ned=acc or (0.0, 0.0, 0.0), **common)
-        if vel is not None:
-            return GuidedTarget(kind="vel", vel_ned=vel, accel_ned=acc or (0.0, 0.0, 0.0), **common)
-        if acc is not None and pos is None:
-            return GuidedTarget(kind="accel", accel_ned=acc, **common)
-        if pos is not None and acc is None:
-            return GuidedTarget(kind="pos", pos_ned=pos, **common)
-        return GuidedTarget(kind="stop")
-
-    def _parse_px4(self, m, tr: VehicleTruth) -> GuidedTarget | None:
-        """PX4's reading: per-axis ignore bits, LOCAL_NED and BODY_NED only."""
-        mask, frame = m.type_mask, m.coordinate_frame
-        if frame not in self.profile.frames:
-            return None                               # PX4 drops other frames
-        body = frame == M.MAV_FRAME_BODY_NED
-        p_use = [not mask & b for b in (1, 2, 4)]
-        v_use = [not mask & b for b in (8, 16, 32)]
-        a_use = [not mask & b for b in (64, 128, 256)]
-        pos = [m.x, m.y, m.z]
-        vel = [m.vx, m.vy, m.vz]
-        acc = [m.afx, m.afy, m.afz]
-        if body:
-            pos = list(frd_to_ned(tuple(pos), tr.yaw))
-            pos = [pos[i] + tr.pos_ned[i] for i in range(3)]
-            vel = list(frd_to_ned(tuple(vel), tr.yaw))
-            acc = list(frd_to_ned(tuple(acc), tr.yaw))
-        pos_axes = tuple(p_use[i] and math.isfinite(pos[i]) for i in range(3))
-        vel_v = tuple(vel[i] if v_use[i] and math.isfinite(vel[i]) else 0.0 for i in range(3))
-        acc_v = tuple(acc[i] if a_use[i] and math.isfinite(acc[i]) else 0.0 for i in range(3))
-        if not any(pos_axes) and not any(v_use) and not any(a_use):
-            return None
-        yaw = m.yaw if not mask & _MASK_YAW and math.isfinite(m.yaw) else None
-        if yaw is None and not mask & _MASK_YAW_RATE and math.isfinite(m.yaw_rate):
-            rate = m.yaw_rate
-        else:
-            rate = 0.0                                # PX4 holds the heading
-        common = dict(yaw_ned=yaw, yaw_rate_ned=rate, type_mask=mask, pos_axes=pos_axes)
-        if all(pos_axes):
-            return GuidedTarget(kind="posvel" if any(v_use) else "pos", pos_ned=tuple(pos),
-                                vel_ned=vel_v, **common)
-        if any(pos_axes):
-            return GuidedTarget(kind="posvel", pos_ned=tuple(p if ok else 0.0 for p, ok in zip(pos, pos_axes)),
-                                vel_ned=vel_v, **common)
-        if any(v_use):
-            return GuidedTarget(kind="vel", vel_ned=vel_v, accel_ned=acc_v, **common)
-        return GuidedTarget(kind="accel", accel_ned=acc_v, **common)
 
     def _on_param_request_list(self, m, t: float) -> list:
         if not self._for_me(m.target_system, m.target_component):

@@ -1,0 +1,157 @@
+"""How each autopilot reads SET_POSITION_TARGET_LOCAL_NED: pure functions of the message.
+
+ArduCopter (GCS_Mavlink.cpp, measured in SITL, DESIGN.md section 8):
+
+* frames LOCAL_NED, LOCAL_OFFSET_NED, BODY_NED, BODY_OFFSET_NED; any other
+  frame stops the vehicle ("input is not valid so stop");
+* one ignore bit in a group (position X/Y/Z, velocity, acceleration)
+  ignores the whole group; FORCE with acceleration used drops the message;
+* the groups used select the controller: pos+vel, vel (+acc feed-forward),
+  acc only, pos only; anything else stops (hold);
+* body frames rotate x/y by the heading once, at receipt; z stays earth-frame;
+  LOCAL_OFFSET_NED and the body frames give positions relative to the vehicle;
+* yaw bit clear: the yaw field is used (relative to the heading in body
+  frames); yaw-rate bit clear: the rate; both set: face the direction of travel.
+
+PX4 (mavlink_receiver): only LOCAL_NED and BODY_NED (others dropped), and
+the ignore bits act per axis (an ignored axis is NaN), so a message may hold
+position on z while flying velocity on x/y. Both yaw bits set: hold heading.
+
+Non-finite numbers in a used field make ArduPilot stop; PX4 ignores that axis.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from companion.frames import frd_to_ned
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+__all__ = ["GuidedTarget", "parse_ardupilot", "parse_px4", "AP_FRAMES", "PX4_FRAMES"]
+
+M = mavlink
+Vec3 = tuple[float, float, float]
+
+MASK_POS = 0x7
+MASK_VEL = 0x38
+MASK_ACC = 0x1C0
+MASK_FORCE = 0x200
+MASK_YAW = 0x400
+MASK_YAW_RATE = 0x800
+
+AP_FRAMES = frozenset({M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED,
+                       M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED})
+PX4_FRAMES = frozenset({M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_NED})
+
+
+@dataclass(frozen=True)
+class GuidedTarget:
+    """A setpoint as the autopilot understood it, NED earth frame, SI."""
+    kind: str                                   # "pos", "vel", "posvel", "accel", "stop"
+    pos_ned: tuple[float, float, float] | None = None
+    vel_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    accel_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    yaw_ned: float | None = None
+    yaw_rate_ned: float = 0.0
+    face_travel: bool = False
+    type_mask: int = 0
+    # PX4 per-axis semantics: which axes hold position (others follow velocity).
+    pos_axes: tuple[bool, bool, bool] = (False, False, False)
+
+
+def _finite(*vals: float) -> bool:
+    return all(math.isfinite(v) for v in vals)
+
+
+def parse_ardupilot(m, pos_ned: Vec3, yaw_ned: float) -> GuidedTarget | None:
+    """ArduCopter's reading (see the module docstring); None = message dropped."""
+    mask, frame = m.type_mask, m.coordinate_frame
+    if frame not in AP_FRAMES:
+        return GuidedTarget(kind="stop")          # "input is not valid so stop"
+    pos_ign = bool(mask & MASK_POS)              # one bit ignores the group
+    vel_ign = bool(mask & MASK_VEL)
+    acc_ign = bool(mask & MASK_ACC)
+    yaw_ign = bool(mask & MASK_YAW)
+    rate_ign = bool(mask & MASK_YAW_RATE)
+    if mask & MASK_FORCE and not acc_ign:
+        return None                               # force not supported: dropped
+    body = frame in (M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED)
+    offset = frame in (M.MAV_FRAME_LOCAL_OFFSET_NED, M.MAV_FRAME_BODY_NED,
+                       M.MAV_FRAME_BODY_OFFSET_NED)
+    pos = vel = acc = None
+    if not pos_ign:
+        if not _finite(m.x, m.y, m.z):
+            return GuidedTarget(kind="stop")
+        pos = (m.x, m.y, m.z)
+        if body:
+            pos = frd_to_ned(pos, yaw_ned)         # heading only, z stays earth-frame
+        if offset:
+            pos = (pos[0] + pos_ned[0], pos[1] + pos_ned[1], pos[2] + pos_ned[2])
+    if not vel_ign:
+        if not _finite(m.vx, m.vy, m.vz):
+            return GuidedTarget(kind="stop")
+        vel = (m.vx, m.vy, m.vz)
+        if body:
+            vel = frd_to_ned(vel, yaw_ned)
+    if not acc_ign:
+        if not _finite(m.afx, m.afy, m.afz):
+            return GuidedTarget(kind="stop")
+        acc = (m.afx, m.afy, m.afz)
+        if body:
+            acc = frd_to_ned(acc, yaw_ned)
+    yaw = None
+    if not yaw_ign and math.isfinite(m.yaw):
+        yaw = m.yaw + (yaw_ned if body else 0.0)
+    rate = m.yaw_rate if not rate_ign and math.isfinite(m.yaw_rate) else 0.0
+    face = yaw_ign and rate_ign
+    common = dict(yaw_ned=yaw, yaw_rate_ned=rate, face_travel=face, type_mask=mask)
+    if pos is not None and vel is not None:
+        return GuidedTarget(kind="posvel", pos_ned=pos, vel_ned=vel,
+                            accel_ned=acc or (0.0, 0.0, 0.0), **common)
+    if vel is not None:
+        return GuidedTarget(kind="vel", vel_ned=vel, accel_ned=acc or (0.0, 0.0, 0.0), **common)
+    if acc is not None and pos is None:
+        return GuidedTarget(kind="accel", accel_ned=acc, **common)
+    if pos is not None and acc is None:
+        return GuidedTarget(kind="pos", pos_ned=pos, **common)
+    return GuidedTarget(kind="stop")
+
+
+def parse_px4(m, pos_ned: Vec3, yaw_ned: float) -> GuidedTarget | None:
+    """PX4's reading: per-axis ignore bits, LOCAL_NED and BODY_NED only."""
+    mask, frame = m.type_mask, m.coordinate_frame
+    if frame not in PX4_FRAMES:
+        return None                               # PX4 drops other frames
+    body = frame == M.MAV_FRAME_BODY_NED
+    p_use = [not mask & b for b in (1, 2, 4)]
+    v_use = [not mask & b for b in (8, 16, 32)]
+    a_use = [not mask & b for b in (64, 128, 256)]
+    pos = [m.x, m.y, m.z]
+    vel = [m.vx, m.vy, m.vz]
+    acc = [m.afx, m.afy, m.afz]
+    if body:
+        pos = list(frd_to_ned(tuple(pos), yaw_ned))
+        pos = [pos[i] + pos_ned[i] for i in range(3)]
+        vel = list(frd_to_ned(tuple(vel), yaw_ned))
+        acc = list(frd_to_ned(tuple(acc), yaw_ned))
+    pos_axes = tuple(p_use[i] and math.isfinite(pos[i]) for i in range(3))
+    vel_v = tuple(vel[i] if v_use[i] and math.isfinite(vel[i]) else 0.0 for i in range(3))
+    acc_v = tuple(acc[i] if a_use[i] and math.isfinite(acc[i]) else 0.0 for i in range(3))
+    if not any(pos_axes) and not any(v_use) and not any(a_use):
+        return None
+    yaw = m.yaw if not mask & MASK_YAW and math.isfinite(m.yaw) else None
+    if yaw is None and not mask & MASK_YAW_RATE and math.isfinite(m.yaw_rate):
+        rate = m.yaw_rate
+    else:
+        rate = 0.0                                # PX4 holds the heading
+    common = dict(yaw_ned=yaw, yaw_rate_ned=rate, type_mask=mask, pos_axes=pos_axes)
+    if all(pos_axes):
+        return GuidedTarget(kind="posvel" if any(v_use) else "pos", pos_ned=tuple(pos),
+                            vel_ned=vel_v, **common)
+    if any(pos_axes):
+        return GuidedTarget(kind="posvel", pos_ned=tuple(p if ok else 0.0 for p, ok in zip(pos, pos_axes)),
+                            vel_ned=vel_v, **common)
+    if any(v_use):
+        return GuidedTarget(kind="vel", vel_ned=vel_v, accel_ned=acc_v, **common)
+    return GuidedTarget(kind="accel", accel_ned=acc_v, **common)
