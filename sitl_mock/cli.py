@@ -110,6 +110,12 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as err:
         print(f"amm sitl: error: {err}", file=sys.stderr)
         return 2
+    from sitl_mock.profiles import get_profile
+    modes = get_profile(cfg.autopilot.profile).modes
+    if cfg.faults.pilot_mode_at_s >= 0 and cfg.faults.pilot_mode not in modes:
+        print(f"amm sitl: error: --pilot-mode {cfg.faults.pilot_mode!r} is not a {cfg.autopilot.profile} "
+              f"mode (one of: {', '.join(modes)})", file=sys.stderr)
+        return 2
     endpoints = args.endpoint or [DEFAULT_ENDPOINT]
     srv = MockServer(endpoints, cfg, speedup=args.speedup)
     try:

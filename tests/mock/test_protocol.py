@@ -309,3 +309,70 @@ def test_command_int_and_telemetry_contents(make_gcs):
     hp = [m for m in got if m.get_type() == "HOME_POSITION"][-1]
     assert hp.latitude == int(home[0] * 1e7)
     assert [m for m in got if m.get_type() == "SYSTEM_TIME"][-1].time_boot_ms > 0
+
+
+def test_real_readiness_delays_by_default(lockstep_gcs):
+    from sitl_mock.config import load_config
+    gcs = lockstep_gcs(load_config())
+    gcs.set_interval(M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 10)
+    got = gcs.run(19.5)
+    assert not [m for m in got if m.get_type() == "LOCAL_POSITION_NED"]
+    gcs.run(1.0)
+    gcs.send(M.MAVLink_set_mode_message(1, 1, 4))
+    gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    got = gcs.run(0.1)
+    assert acks(got, M.MAV_CMD_COMPONENT_ARM_DISARM) == [M.MAV_RESULT_FAILED]
+    assert [m for m in got if m.get_type() == "LOCAL_POSITION_NED"]
+    gcs.run(27.0 - gcs.link.t)
+    gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert acks(gcs.run(0.1), M.MAV_CMD_COMPONENT_ARM_DISARM) == [M.MAV_RESULT_ACCEPTED]
+
+
+def test_rtl_returns_home_and_lands(make_gcs):
+    gcs, ap = _flying(make_gcs, rtl_alt_m=8.0)
+    _stream(gcs, setpoint(vel=(2.0, 1.0, 0.0)), 5.0)
+    assert math.hypot(*ap.truth().pos_ned[:2]) > 8.0
+    gcs.command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+    assert acks(gcs.run(0.1)) == [M.MAV_RESULT_ACCEPTED]
+    assert ap.mode == "RTL"
+    climbed = False
+    for _ in range(80):
+        gcs.run(0.5)
+        climbed = climbed or -ap.truth().pos_ned[2] > 7.7
+        if not ap.armed:
+            break
+    tr = ap.truth()
+    assert climbed and tr.landed and not ap.armed
+    assert math.hypot(*tr.pos_ned[:2]) < 0.6
+
+
+def test_accel_only_and_body_position(lockstep_gcs):
+    gcs = lockstep_gcs()
+    fly_to(gcs, 5.0)
+    ap = gcs.link.autopilot
+    _stream(gcs, setpoint(acc=(0.5, 0.0, 0.0), mask=0x0C3F), 1.0)
+    assert ap.truth().vel_ned[0] > 0.3
+    _stream(gcs, setpoint(), 4.0)
+    p0 = ap.truth().pos_ned
+    # BODY_NED position at yaw 0: 2 m forward, relative to the vehicle
+    gcs.send(setpoint(pos=(2.0, 0.0, 0.0), mask=0x0DF8, frame=M.MAV_FRAME_BODY_NED))
+    gcs.run(8.0)
+    p1 = ap.truth().pos_ned
+    assert p1[0] - p0[0] == pytest.approx(2.0, abs=0.15) and p1[2] == pytest.approx(p0[2], abs=0.1)
+
+
+def test_position_target_feedback(make_gcs):
+    gcs, ap = _flying(make_gcs)
+    gcs.set_interval(M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, 10)
+    got = gcs.run(1.0, 0.05, each=lambda t: gcs.send(setpoint(vel=(0.5, -0.5, 0.0), yaw_rate=0.1)))
+    fb = [m for m in got if m.get_type() == "POSITION_TARGET_LOCAL_NED"]
+    assert fb and fb[-1].type_mask == 0x05C7 and fb[-1].vx == pytest.approx(0.5)
+    assert fb[-1].vy == pytest.approx(-0.5) and fb[-1].yaw_rate == pytest.approx(0.1)
+    assert fb[-1].coordinate_frame == M.MAV_FRAME_LOCAL_NED
+
+
+def test_disarm_refused_in_flight(make_gcs):
+    gcs, ap = _flying(make_gcs)
+    gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+    assert acks(gcs.run(0.1)) == [M.MAV_RESULT_FAILED]
+    assert ap.armed

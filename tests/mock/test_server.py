@@ -183,7 +183,9 @@ def test_cli_serves_prints_status_and_exits_cleanly_on_sigterm(udp_client):
                                       (["--home", "1,2"], "LAT,LON,ALT"),
                                       (["--loss", "1.5"], "faults.loss"),
                                       (["--endpoint", "nope"], "unsupported endpoint"),
-                                      (["--profile", "inav"], "invalid choice")])
+                                      (["--profile", "inav"], "invalid choice"),
+                                      (["--pilot-mode-at", "5", "--pilot-mode", "OFFBOARD"], "not a ardupilot mode"),
+                                      (["--config", "/nonexistent.toml"], "no such file")])
 def test_cli_bad_arguments_exit_2(args, msg, capsys):
     from sitl_mock.cli import main
     try:
