@@ -39,6 +39,22 @@ def _home(text: str) -> tuple[float, float, float]:
     return (lat, lon, alt)
 
 
+def read_signing_key(path: str) -> bytes:
+    """A key file: 32 raw bytes, 64 hex digits, or a passphrase (key = SHA-256 of it, as MAVProxy)."""
+    import hashlib
+    from pathlib import Path
+    data = Path(path).read_bytes()
+    if len(data) == 32:
+        return data
+    text = data.decode("utf-8", "replace").strip()
+    try:
+        if len(text) == 64:
+            return bytes.fromhex(text)
+    except ValueError:
+        pass
+    return hashlib.sha256(text.encode()).digest()
+
+
 def _positive(text: str) -> float:
     try:
         v = float(text)
@@ -61,6 +77,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--home", type=_home, metavar="LAT,LON,ALT", help="home position (deg, deg, m AMSL)")
     p.add_argument("--origin-delay", type=float, metavar="S", help="boot to estimator origin, simulated s (real: ~20)")
     p.add_argument("--prearm-delay", type=float, metavar="S", help="boot to pre-arm pass, simulated s (real: ~27)")
+    p.add_argument("--signing-key", metavar="FILE",
+                   help="enable MAVLink 2 signing with this key file (32 bytes, 64 hex digits or a passphrase)")
     p.add_argument("--status-every", type=_positive, default=5.0, metavar="S", help="wall seconds between status lines")
     p.add_argument("--duration", type=_positive, metavar="S", help="stop after S wall seconds (default: until SIGINT/SIGTERM)")
     f = p.add_argument_group("faults (simulated seconds; negative = never)")
@@ -116,8 +134,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"amm sitl: error: --pilot-mode {cfg.faults.pilot_mode!r} is not a {cfg.autopilot.profile} "
               f"mode (one of: {', '.join(modes)})", file=sys.stderr)
         return 2
+    key = None
+    if args.signing_key:
+        try:
+            key = read_signing_key(args.signing_key)
+        except OSError as err:
+            print(f"amm sitl: error: --signing-key: {err}", file=sys.stderr)
+            return 2
     endpoints = args.endpoint or [DEFAULT_ENDPOINT]
-    srv = MockServer(endpoints, cfg, speedup=args.speedup)
+    srv = MockServer(endpoints, cfg, speedup=args.speedup, signing_key=key)
     try:
         srv.start()
     except EndpointError as err:

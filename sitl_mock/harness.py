@@ -26,8 +26,9 @@ M = mavlink
 class Lockstep:
     """MockVehicle driven in simulated time, with optional link faults."""
 
-    def __init__(self, cfg: MockConfig | None = None, *, faults: bool = False) -> None:
-        self.vehicle = MockVehicle(cfg)
+    def __init__(self, cfg: MockConfig | None = None, *, faults: bool = False,
+                 signing_key: bytes | None = None) -> None:
+        self.vehicle = MockVehicle(cfg, signing_key=signing_key)
         self.cfg = self.vehicle.cfg
         self.t = 0.0
         self._tx: list[bytes] = []

@@ -183,12 +183,13 @@ class MockServer:
 
     def __init__(self, endpoints: list[str] | tuple[str, ...] = ("udpin:127.0.0.1:0",),
                  cfg: MockConfig | None = None, *, speedup: float = 1.0, lockstep: bool = False,
-                 io_period_s: float = 0.002) -> None:
+                 io_period_s: float = 0.002, signing_key: bytes | None = None) -> None:
         self.cfg = cfg if cfg is not None else load_config()
         self.clock = LockstepClock() if lockstep else RealClock(speedup)
         self.lockstep = lockstep
         self.io_period_s = io_period_s
-        self.vehicle = MockVehicle(self.cfg, now_s=0.0, unix_epoch_s=time.time())
+        self.vehicle = MockVehicle(self.cfg, now_s=0.0, unix_epoch_s=time.time(),
+                                   signing_key=signing_key)
         self.up_faults = LinkFaults(self.cfg.faults, stream=1)
         self.down_faults = LinkFaults(self.cfg.faults, stream=2)
         self.endpoint_urls = list(endpoints)

@@ -9,6 +9,12 @@ the benchmarks and the socket server all drive this same object.
 MAVLink 2 is set explicitly on the encoder (pymavlink's mavutil flips a
 process-wide environment variable when it sees a v2 packet; we do not
 depend on it), and we import the ``ardupilotmega`` v2 dialect by name.
+
+Signing (optional, ``signing_key`` 32 bytes): outgoing frames are signed;
+incoming unsigned or badly signed frames are dropped, except RADIO_STATUS
+(ArduPilot) and also HEARTBEAT (PX4), as the real autopilots do. Signing
+timestamps (10 us units since 2015-01-01) follow the simulated clock and
+never go backwards.
 """
 
 from __future__ import annotations
@@ -18,7 +24,13 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from sitl_mock.autopilot import Autopilot, Status
 from sitl_mock.config import MockConfig, load_config
 
-__all__ = ["MockVehicle", "new_codec"]
+__all__ = ["MockVehicle", "new_codec", "signing_timestamp"]
+
+SIGNING_EPOCH = 1420070400.0        # 2015-01-01T00:00:00Z
+
+
+def signing_timestamp(unix_s: float) -> int:
+    return int((unix_s - SIGNING_EPOCH) * 1e5)
 
 
 def new_codec(sysid: int, compid: int) -> mavlink.MAVLink:
@@ -37,7 +49,7 @@ class MockVehicle:
     """
 
     def __init__(self, cfg: MockConfig | None = None, now_s: float = 0.0,
-                 unix_epoch_s: float = 1.7672256e9) -> None:
+                 unix_epoch_s: float = 1.7672256e9, signing_key: bytes | None = None) -> None:
         self.cfg = cfg if cfg is not None else load_config()
         self.autopilot = Autopilot(self.cfg, now_s, unix_epoch_s)
         self.codec = new_codec(self.cfg.autopilot.sysid, self.cfg.autopilot.compid)
@@ -46,6 +58,21 @@ class MockVehicle:
         self.rx_bad = 0
         self.tx_msgs = 0
         self.now_s = now_s
+        self.unix_epoch_s = unix_epoch_s
+        self.signing = signing_key is not None
+        if signing_key is not None:
+            if len(signing_key) != 32:
+                raise ValueError(f"a MAVLink signing key is 32 bytes, got {len(signing_key)}")
+            sg = self.codec.signing
+            sg.secret_key = bytes(signing_key)
+            sg.sign_outgoing = True
+            sg.allow_unsigned_callback = self._allow_unsigned
+            sg.timestamp = signing_timestamp(unix_epoch_s + now_s)
+
+    def _allow_unsigned(self, _mav, msg_id: int) -> bool:
+        if msg_id == mavlink.MAVLINK_MSG_ID_RADIO_STATUS:
+            return True
+        return self.cfg.autopilot.profile == "px4" and msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT
 
     def feed(self, data: bytes, now_s: float) -> None:
         """Received bytes (any chunking) at simulated time ``now_s``."""
@@ -72,6 +99,10 @@ class MockVehicle:
         msgs.extend(self.autopilot.advance(now_s))
         self.now_s = max(self.now_s, now_s)
         codec = self.codec
+        if self.signing:
+            ts = signing_timestamp(self.unix_epoch_s + now_s)
+            if ts > codec.signing.timestamp:
+                codec.signing.timestamp = ts
         out = [m.pack(codec) for m in msgs]
         self.tx_msgs += len(out)
         return out

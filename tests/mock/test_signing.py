@@ -1,0 +1,55 @@
+"""MAVLink 2 signing: signed out, unsigned in dropped (except what each autopilot lets through)."""
+
+from __future__ import annotations
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as M
+
+from conftest import fast_config
+from sitl_mock.harness import GroundStation, Lockstep
+from sitl_mock.vehicle import signing_timestamp
+
+KEY = bytes(range(32))
+pytestmark = pytest.mark.timeout(30)
+
+
+def _gcs(profile="ardupilot", signed=True, key=KEY):
+    gcs = GroundStation(Lockstep(fast_config(profile), signing_key=KEY))
+    sg = gcs.codec.signing
+    sg.secret_key = key
+    sg.sign_outgoing = signed
+    sg.timestamp = signing_timestamp(1.7672256e9)
+    sg.link_id = 1
+    return gcs
+
+
+def test_signed_link_works_both_ways():
+    gcs = _gcs()
+    gcs.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE, 1e5)
+    got = gcs.run(1.0)
+    assert [m.result for m in got if m.get_type() == "COMMAND_ACK"] == [0]
+    assert got and all(m.get_signed() for m in got)
+
+
+@pytest.mark.parametrize("profile,heartbeat_ok", [("ardupilot", False), ("px4", True)])
+def test_unsigned_commands_dropped(profile, heartbeat_ok):
+    gcs = _gcs(profile, signed=False)
+    v = gcs.link.vehicle
+    gcs.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE, 1e5)
+    gcs.send(M.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
+    gcs.send(M.MAVLink_radio_status_message(200, 180, 100, 10, 10, 0, 0))
+    got = gcs.run(1.0)
+    assert not [m for m in got if m.get_type() == "COMMAND_ACK"]
+    assert v.rx_msgs == (2 if heartbeat_ok else 1)           # RADIO_STATUS (+ PX4 HEARTBEAT)
+
+
+def test_wrong_key_rejected():
+    gcs = _gcs(key=bytes(32))
+    gcs.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE, 1e5)
+    got = gcs.run(0.5)
+    assert not [m for m in got if m.get_type() == "COMMAND_ACK"]
+
+
+def test_signing_key_length_checked():
+    with pytest.raises(ValueError, match="32 bytes"):
+        Lockstep(fast_config(), signing_key=b"short")
