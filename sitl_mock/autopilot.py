@@ -550,6 +550,19 @@ class Autopilot:
             self.sched.set_rate(msg_id, m.req_message_rate if m.start_stop else 0.0, t)
         return []
 
+    def _on_mission_request_list(self, m, t: float) -> list:
+        """No missions here: an empty list, so ground stations finish their download."""
+        if not self._for_me(m.target_system, m.target_component):
+            return []
+        return [M.MAVLink_mission_count_message(self._src[0], self._src[1], 0,
+                                                getattr(m, "mission_type", 0))]
+
+    def _on_timesync(self, m, t: float) -> list:
+        """Answer a TIMESYNC request (tc1 == 0) with our clock, as both autopilots do."""
+        if m.tc1 != 0:
+            return []
+        return [M.MAVLink_timesync_message(int((t - self.boot_s) * 1e9), m.ts1)]
+
     # -------------------------------------------------------------- telemetry
     def _measured(self) -> VehicleTruth:
         return self.sensors.measure(self.vehicle.truth())
@@ -858,6 +871,8 @@ _HANDLERS = {
     "PARAM_REQUEST_READ": Autopilot._on_param_request_read,
     "PARAM_SET": Autopilot._on_param_set,
     "REQUEST_DATA_STREAM": Autopilot._on_request_data_stream,
+    "MISSION_REQUEST_LIST": Autopilot._on_mission_request_list,
+    "TIMESYNC": Autopilot._on_timesync,
 }
 
 _BUILDERS = {

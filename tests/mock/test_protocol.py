@@ -376,3 +376,18 @@ def test_disarm_refused_in_flight(make_gcs):
     gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0)
     assert acks(gcs.run(0.1)) == [M.MAV_RESULT_FAILED]
     assert ap.armed
+
+
+def test_ground_station_niceties(make_gcs):
+    gcs = make_gcs()
+    gcs.run(0.5)
+    gcs.send(M.MAVLink_mission_request_list_message(1, 1, 0))
+    gcs.send(M.MAVLink_timesync_message(0, 123456789))
+    gcs.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+    got = gcs.run(0.1)
+    mc = [m for m in got if m.get_type() == "MISSION_COUNT"]
+    ts = [m for m in got if m.get_type() == "TIMESYNC"]
+    av = [m for m in got if m.get_type() == "AUTOPILOT_VERSION"]
+    assert mc and mc[0].count == 0 and mc[0].target_system == 255
+    assert ts and ts[0].ts1 == 123456789 and ts[0].tc1 == pytest.approx(0.5e9, rel=0.1)
+    assert av and av[0].capabilities & M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
