@@ -414,10 +414,6 @@ class Autopilot:
         self.guided = None
         if text:
             self._text(M.MAV_SEVERITY_INFO, text)
-        if self.profile.behaviour.get(self.mode) in (P.LAND, P.RTL) and self._is_ap:
-            pass        # ArduPilot stays in LAND/RTL after touchdown
-        elif not self._is_ap:
-            self.mode = self.profile.boot_mode if self.mode in ("AUTO.LAND", "AUTO.RTL") else self.mode
 
     def _start_takeoff(self, alt_rel: float, t: float) -> None:
         self.phase = "takeoff_spool"
@@ -533,6 +529,8 @@ class Autopilot:
         self.cfg = cfg
         self.ap = cfg.autopilot
         self.vehicle.set_params(cfg.dynamics)
+        self.vehicle.wind.p = cfg.wind
+        self.sensors.p = cfg.noise
         self.servos.p = cfg.servo
 
     def _param_value(self, index: int) -> object:

@@ -177,6 +177,31 @@ MAV_PARAMS: dict[str, tuple[str, str]] = {
     "SIM_GUST_STD": ("wind", "gust_std"),
 }
 
+# Every other number of these sections is a parameter too, under a generated
+# SIM<section letter>_<FIELD> name (e.g. SIMD_SPEED_XY_MAX). Not exposed: what
+# cannot change in flight (physics rate, seeds, identity).
+_NOT_LIVE = {("dynamics", "physics_rate_hz"), ("autopilot", "sysid"), ("autopilot", "compid"),
+             ("wind", "seed"), ("noise", "seed"), ("servo", "update_hz")}
+
+
+def _generated_names() -> dict[str, tuple[str, str]]:
+    taken = set(MAV_PARAMS.values())
+    out = {}
+    defaults = MockConfig()
+    for sec in ("dynamics", "wind", "noise", "servo", "autopilot"):
+        for f in dataclasses.fields(getattr(defaults, sec)):
+            if (sec, f.name) in taken or (sec, f.name) in _NOT_LIVE:
+                continue
+            if f.type not in ("float", "int", float, int):
+                continue
+            name = f"SIM{sec[0].upper()}_{f.name.upper()}"[:16]
+            assert name not in MAV_PARAMS and name not in out, name
+            out[name] = (sec, f.name)
+    return out
+
+
+MAV_PARAMS.update(_generated_names())
+
 # Wire scale of the ArduPilot-unit parameters (value on the wire = SI * scale).
 MAV_SCALE: dict[str, float] = {"ANGLE_MAX": 100.0, "WPNAV_ACCEL": 100.0, "LAND_SPEED": 100.0}
 

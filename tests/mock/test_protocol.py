@@ -391,3 +391,13 @@ def test_ground_station_niceties(make_gcs):
     assert mc and mc[0].count == 0 and mc[0].target_system == 255
     assert ts and ts[0].ts1 == 123456789 and ts[0].tc1 == pytest.approx(0.5e9, rel=0.1)
     assert av and av[0].capabilities & M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+
+
+def test_every_live_tunable_is_a_parameter(lockstep_gcs):
+    gcs = lockstep_gcs()
+    ap = gcs.link.autopilot
+    gcs.send(M.MAVLink_param_set_message(1, 1, b"SIMN_POS_STD", 0.25, M.MAV_PARAM_TYPE_REAL32))
+    gcs.send(M.MAVLink_param_set_message(1, 1, b"ANGLE_MAX", 2000.0, M.MAV_PARAM_TYPE_REAL32))
+    gcs.run(0.1)
+    assert ap.cfg.noise.pos_std == 0.25 and ap.sensors.p.pos_std == 0.25
+    assert ap.cfg.dynamics.tilt_max_deg == 20.0 and ap.vehicle.inner.tan_tilt == pytest.approx(math.tan(math.radians(20)))

@@ -194,3 +194,19 @@ def test_cli_bad_arguments_exit_2(args, msg, capsys):
         rc = e.code
     assert rc == 2
     assert msg in capsys.readouterr().err
+
+
+def test_real_time_interval_within_10_percent(udp_client):
+    codec = new_codec(255, 190)
+    with MockServer(["udpin:127.0.0.1:0"], fast_config(), speedup=1.0) as srv:
+        s = udp_client()
+        s.sendto(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                                M.MAVLINK_MSG_ID_ATTITUDE, 20000, 0, 0, 0, 0, 0).pack(codec),
+                 ("127.0.0.1", srv.port))
+        _recv_udp(s, 0.2, codec)
+        t0 = srv.now()
+        got = _recv_udp(s, 1.5, codec)
+        t1 = srv.now()
+        n = len([m for m in got if m.get_type() == "ATTITUDE"])
+        assert n == pytest.approx(50.0 * (t1 - t0), rel=0.1)
+        assert (t1 - t0) == pytest.approx(1.5, rel=0.1)       # simulated = wall at 1x
