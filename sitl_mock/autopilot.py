@@ -454,7 +454,10 @@ class Autopilot:
 
     def _command(self, cmd: int, p: tuple, t: float, frame: int | None = None) -> list:
         out: list = []
-        res = _COMMANDS.get(cmd, _cmd_unsupported)(self, p, t, out)
+        try:
+            res = _COMMANDS.get(cmd, _cmd_unsupported)(self, p, t, out)
+        except (ValueError, OverflowError):     # NaN/inf where an integer is needed
+            res, out = M.MAV_RESULT_DENIED, []
         return [self._ack(cmd, res)] + out
 
     def _on_set_mode(self, m, t: float) -> list:

@@ -45,7 +45,8 @@ class MockVehicle:
     """Bytes in, bytes out, time as an argument.
 
     Counters: ``rx_msgs`` decoded, ``rx_bad`` frames rejected (bad CRC or
-    garbage), ``tx_msgs`` encoded.
+    garbage), ``tx_msgs`` encoded, ``handler_errors`` messages whose handling
+    raised (a bug of ours on a peer's odd input: counted, the vehicle goes on).
     """
 
     def __init__(self, cfg: MockConfig | None = None, now_s: float = 0.0,
@@ -57,6 +58,8 @@ class MockVehicle:
         self.rx_msgs = 0
         self.rx_bad = 0
         self.tx_msgs = 0
+        self.handler_errors = 0
+        self.last_handler_error: BaseException | None = None
         self.now_s = now_s
         self.unix_epoch_s = unix_epoch_s
         self.signing = signing_key is not None
@@ -84,7 +87,11 @@ class MockVehicle:
                 self.rx_bad += 1
                 continue
             self.rx_msgs += 1
-            self._pending.extend(self.autopilot.handle(m, now_s))
+            try:
+                self._pending.extend(self.autopilot.handle(m, now_s))
+            except Exception as err:  # noqa: BLE001 - a peer's odd message must not stop the vehicle
+                self.handler_errors += 1
+                self.last_handler_error = err
         # parse errors that never produce a message (CRC) are counted by pymavlink
         self.rx_bad_crc = self.codec.total_receive_errors
 
