@@ -817,6 +817,8 @@ def _cmd_set_interval(ap: Autopilot, p, t, out) -> int:
 
 def _cmd_get_interval(ap: Autopilot, p, t, out) -> int:
     msg_id = int(round(p[0]))
+    if not 0 <= msg_id <= 0xFFFF:
+        return M.MAV_RESULT_DENIED
     out.append(M.MAVLink_message_interval_message(msg_id, ap.sched.interval_us(msg_id)))
     return M.MAV_RESULT_ACCEPTED
 

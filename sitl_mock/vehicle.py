@@ -19,6 +19,8 @@ never go backwards.
 
 from __future__ import annotations
 
+import struct
+
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl_mock.autopilot import Autopilot, Status
@@ -110,7 +112,13 @@ class MockVehicle:
             ts = signing_timestamp(self.unix_epoch_s + now_s)
             if ts > codec.signing.timestamp:
                 codec.signing.timestamp = ts
-        out = [m.pack(codec) for m in msgs]
+        out = []
+        for m in msgs:
+            try:
+                out.append(m.pack(codec))
+            except (struct.error, ValueError, TypeError) as err:   # a field out of range: our bug
+                self.handler_errors += 1
+                self.last_handler_error = err
         self.tx_msgs += len(out)
         return out
 
