@@ -46,6 +46,7 @@ FACE_TRAVEL_MIN_SPEED = 0.1     # m/s of commanded velocity before the nose foll
 PX4_TAKEOFF_ALT = 2.5           # MIS_TAKEOFF_ALT
 ARDUPILOT_LAND_ALT_LOW = 10.0   # LAND_ALT_LOW: below it, descend at LAND_SPEED
 FORCE_MAGIC = 21196             # param2 of ARM_DISARM that skips the checks
+RC_OVERRIDE_TIME_S = 3.0        # ArduPilot RC_OVERRIDE_TIME
 
 
 
@@ -82,6 +83,8 @@ class Autopilot:
         self._src = (0, 0)
         self._motors: list[int] | None = None
         self._after_reboot: list = []
+        self.rc_override: dict[int, float] = {}
+        self.rc_override_s = -math.inf
         self.boot(now_s)
 
     # ----------------------------------------------------------------- state
@@ -183,6 +186,9 @@ class Autopilot:
             self.prearm_ok = True
             if self._is_ap:
                 self._text(M.MAV_SEVERITY_INFO, "EKF3 IMU0 is using GPS")
+        if self.rc_override and t - self.rc_override_s > RC_OVERRIDE_TIME_S:
+            self._apply_rc_passthrough(t)
+            self.rc_override = {}
         self.servos.step(TICK_S)
         self._outputs_motors()
         tr = self.vehicle.truth()
@@ -551,6 +557,41 @@ class Autopilot:
             self.sched.set_rate(msg_id, m.req_message_rate if m.start_stop else 0.0, t)
         return []
 
+    def _on_rc_override(self, m, t: float) -> list:
+        """ArduPilot: outputs with SERVOn_FUNCTION = RCINk (50 + k) follow override channel k.
+
+        This is ArduPilot's one-message way to move several servo outputs at
+        once. 0 and 65535 leave a channel alone; the override lapses after
+        RC_OVERRIDE_TIME (3 s) without a new message, and then the outputs
+        fall back to their trim (1500 us: there is no RC receiver here).
+        Channels 1-4 (sticks) are accepted but do not fly the vehicle. Like
+        ArduPilot it obeys only the system id in SYSID_MYGCS (default 255):
+        a companion sending as the vehicle's system id must set it.
+        """
+        if not self._is_ap or not self._for_me(m.target_system, m.target_component):
+            return []
+        if self._src[0] != int(self.params.get("SYSID_MYGCS")):
+            return []                        # only from the GCS named by SYSID_MYGCS
+        for k in range(1, 19):
+            v = getattr(m, f"chan{k}_raw", 0)
+            if v not in (0, 0xFFFF):
+                self.rc_override[k] = float(v)
+        self.rc_override_s = t
+        self._apply_rc_passthrough(t)
+        return []
+
+    def _apply_rc_passthrough(self, t: float) -> None:
+        lapsed = t - self.rc_override_s > RC_OVERRIDE_TIME_S
+        for n in range(1, 17):
+            fn = self.params.output_function(n)
+            if 51 <= fn <= 66:
+                k = fn - 50
+                if lapsed or k not in self.rc_override:
+                    if self.servos.target[n - 1] != 0.0:
+                        self.servos.set(n, 1500.0)
+                else:
+                    self.servos.set(n, self.rc_override[k])
+
     def _on_mission_request_list(self, m, t: float) -> list:
         """No missions here: an empty list, so ground stations finish their download."""
         if not self._for_me(m.target_system, m.target_component):
@@ -876,6 +917,7 @@ _HANDLERS = {
     "REQUEST_DATA_STREAM": Autopilot._on_request_data_stream,
     "MISSION_REQUEST_LIST": Autopilot._on_mission_request_list,
     "TIMESYNC": Autopilot._on_timesync,
+    "RC_CHANNELS_OVERRIDE": Autopilot._on_rc_override,
 }
 
 _BUILDERS = {

@@ -34,6 +34,8 @@ class ParamTable:
         if profile == "ardupilot":
             for n in range(1, 17):
                 self.outputs[f"SERVO{n}_FUNCTION"] = float(32 + n if n <= 4 else 0)
+            # The only system whose RC_CHANNELS_OVERRIDE ArduPilot obeys.
+            self.outputs["SYSID_MYGCS"] = 255.0
         else:
             for n in range(1, 9):
                 self.outputs[f"PWM_MAIN_FUNC{n}"] = float(100 + n if n <= 4 else 0)
@@ -56,7 +58,7 @@ class ParamTable:
     def set(self, name: str, value: float) -> MockConfig:
         """Apply a PARAM_SET; bad name or value -> ConfigError (the caller answers)."""
         if name in self.outputs:
-            if value != int(value) or not 0 <= value <= 400:
+            if not value == value or value != int(value) or not 0 <= value <= 400:
                 raise ConfigError("PARAM_SET", name, f"not a function number: {value}")
             self.outputs[name] = float(int(value))
             return self.cfg

@@ -11,7 +11,8 @@ from conftest import fast_config, setpoint
 from sitl_mock.harness import GroundStation, Lockstep
 
 pytestmark = pytest.mark.timeout(60)
-anyfloat = st.floats(allow_nan=True, allow_infinity=True, width=32)
+anyfloat = st.one_of(st.floats(allow_nan=True, allow_infinity=True, width=32),
+                     st.integers(-70000, 70000).map(float))
 COMMANDS = [M.MAV_CMD_COMPONENT_ARM_DISARM, M.MAV_CMD_DO_SET_MODE, M.MAV_CMD_NAV_TAKEOFF,
             M.MAV_CMD_NAV_LAND, M.MAV_CMD_DO_SET_SERVO, M.MAV_CMD_DO_SET_ACTUATOR,
             M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAV_CMD_GET_MESSAGE_INTERVAL,

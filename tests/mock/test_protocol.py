@@ -401,3 +401,28 @@ def test_every_live_tunable_is_a_parameter(lockstep_gcs):
     gcs.run(0.1)
     assert ap.cfg.noise.pos_std == 0.25 and ap.sensors.p.pos_std == 0.25
     assert ap.cfg.dynamics.tilt_max_deg == 20.0 and ap.vehicle.inner.tan_tilt == pytest.approx(math.tan(math.radians(20)))
+
+
+def test_rc_override_moves_rcin_passthrough_outputs(make_gcs):
+    gcs = make_gcs()
+    gcs.set_interval(M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, 20)
+    for n, fn in ((9, 59), (10, 60), (11, 61)):                      # SERVOn_FUNCTION = RCINn
+        gcs.send(M.MAVLink_param_set_message(1, 1, f"SERVO{n}_FUNCTION".encode(), fn, M.MAV_PARAM_TYPE_INT16))
+    gcs.command(M.MAV_CMD_DO_SET_SERVO, 12, 1700)                    # unrelated output stays
+    gcs.run(0.2)
+    chans = [0] * 8 + [1300, 1600, 1900] + [0] * 7
+    gcs.send(M.MAVLink_param_set_message(1, 1, b"SYSID_MYGCS", 42, M.MAV_PARAM_TYPE_INT16))
+    gcs.send(M.MAVLink_rc_channels_override_message(1, 1, *chans))
+    got = gcs.run(0.5)
+    sor = [m for m in got if m.get_type() == "SERVO_OUTPUT_RAW"][-1]
+    assert sor.servo9_raw == 0                                       # not from SYSID_MYGCS: ignored
+    gcs.send(M.MAVLink_param_set_message(1, 1, b"SYSID_MYGCS", 255, M.MAV_PARAM_TYPE_INT16))
+    gcs.send(M.MAVLink_rc_channels_override_message(1, 1, *chans))
+    got = gcs.run(1.5)
+    sor = [m for m in got if m.get_type() == "SERVO_OUTPUT_RAW"][-1]
+    assert (sor.servo9_raw, sor.servo10_raw, sor.servo11_raw, sor.servo12_raw) == (1300, 1600, 1900, 1700)
+    gcs.command(M.MAV_CMD_DO_SET_SERVO, 9, 1500)                     # RCIN9 is a free function
+    assert acks(gcs.run(0.1)) == [M.MAV_RESULT_ACCEPTED]
+    got = gcs.run(3.5)                                               # RC_OVERRIDE_TIME lapses
+    sor = [m for m in got if m.get_type() == "SERVO_OUTPUT_RAW"][-1]
+    assert (sor.servo10_raw, sor.servo11_raw, sor.servo12_raw) == (1500, 1500, 1700)
