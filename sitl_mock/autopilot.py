@@ -471,7 +471,7 @@ class Autopilot:
             return []
         if not m.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return [self._ack(M.MAVLINK_MSG_ID_SET_MODE if self._is_ap else M.MAV_CMD_DO_SET_MODE,
-                              M.MAV_RESULT_UNSUPPORTED)]
+                              M.MAV_RESULT_DENIED)]
         name = self.profile.mode_name(m.custom_mode)
         res = self.set_mode(name, t) if name else self.profile.refuse
         # ArduPilot acks SET_MODE with a COMMAND_ACK whose "command" is the message id (11).
@@ -774,7 +774,7 @@ def _cmd_arm(ap: Autopilot, p, t, out) -> int:
 
 def _cmd_do_set_mode(ap: Autopilot, p, t, out) -> int:
     if not int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-        return M.MAV_RESULT_UNSUPPORTED
+        return M.MAV_RESULT_DENIED            # ArduPilot: "supported but invalid parameters"
     if ap._is_ap:
         custom = int(p[1])
     else:
@@ -847,19 +847,23 @@ def _cmd_set_interval(ap: Autopilot, p, t, out) -> int:
     msg_id, us = int(round(p[0])), p[1]
     if msg_id not in STREAMABLE:
         return M.MAV_RESULT_FAILED
+    # ArduPilot's reading: 0 default, -1 stop, below 1 ms -> 1 ms, above 60 s -> 60 s.
     if us == 0:
         ap.sched.reset_default(msg_id, t)
-    elif us < 0:
+    elif us == -1:
         ap.sched.set_interval(msg_id, 0.0, t)
     else:
-        ap.sched.set_interval(msg_id, us * 1e-6, t)
+        ap.sched.set_interval(msg_id, min(max(us, 1000.0), 60e6) * 1e-6, t)
     return M.MAV_RESULT_ACCEPTED
 
 
 def _cmd_get_interval(ap: Autopilot, p, t, out) -> int:
     msg_id = int(round(p[0]))
     if not 0 <= msg_id <= 0xFFFF:
-        return M.MAV_RESULT_DENIED
+        return M.MAV_RESULT_FAILED
+    if msg_id not in STREAMABLE:
+        out.append(M.MAVLink_message_interval_message(msg_id, 0))       # not available
+        return M.MAV_RESULT_FAILED
     out.append(M.MAVLink_message_interval_message(msg_id, ap.sched.interval_us(msg_id)))
     return M.MAV_RESULT_ACCEPTED
 

@@ -47,7 +47,7 @@ def test_mode_changes_acked_and_refused(make_gcs):
     gcs.command(M.MAV_CMD_DO_SET_MODE, 1, 42)                # no such mode
     assert acks(gcs.run(0.1), M.MAV_CMD_DO_SET_MODE) == [M.MAV_RESULT_FAILED]
     gcs.command(M.MAV_CMD_DO_SET_MODE, 0, 4)                 # no custom-mode flag
-    assert acks(gcs.run(0.1), M.MAV_CMD_DO_SET_MODE) == [M.MAV_RESULT_UNSUPPORTED]
+    assert acks(gcs.run(0.1), M.MAV_CMD_DO_SET_MODE) == [M.MAV_RESULT_DENIED]
     gcs.run(3.0)
     gcs.command(M.MAV_CMD_DO_SET_MODE, 1, 4)
     assert acks(gcs.run(0.1), M.MAV_CMD_DO_SET_MODE) == [M.MAV_RESULT_ACCEPTED]
@@ -276,6 +276,12 @@ def test_message_interval_honoured_within_10_percent(make_gcs):
     assert not [m for m in gcs.run(1.0) if m.get_type() == "ATTITUDE"]
     gcs.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, 9999, 1000)
     assert acks(gcs.run(0.1)) == [M.MAV_RESULT_FAILED]
+    gcs.command(M.MAV_CMD_GET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
+    gcs.command(M.MAV_CMD_GET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE)
+    gcs.command(M.MAV_CMD_GET_MESSAGE_INTERVAL, 9999)
+    got = gcs.run(0.1)
+    assert acks(got) == [M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_FAILED]
+    assert [m.interval_us for m in got if m.get_type() == "MESSAGE_INTERVAL"] == [33333, -1, 0]
 
 
 def test_request_data_stream_legacy(make_gcs):
