@@ -16,6 +16,11 @@ argument (simulated seconds, only forward):
   PARAM_VALUE, ...). Outgoing messages are pymavlink message objects; the
   byte layer (:mod:`sitl_mock.vehicle`) packs them.
 
+Around it: :mod:`sitl_mock.commands` (one function per MAV_CMD),
+:mod:`sitl_mock.messages` (the telemetry builders), :mod:`sitl_mock.setpoints`
+(SET_POSITION_TARGET_LOCAL_NED semantics), :mod:`sitl_mock.telemetry` (the
+stream scheduler), :mod:`sitl_mock.params_proto` (the PARAM table).
+
 What the real autopilots do and we reproduce is noted where it matters
 (DESIGN.md sections 5 and 8); the profile (:mod:`sitl_mock.profiles`) holds
 the data that differs between ArduPilot and PX4.
@@ -32,10 +37,12 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from sitl_mock import profiles as P
 from sitl_mock.config import MockConfig
 from sitl_mock.dynamics import Demand, Sensors, Vehicle, VehicleTruth
-from sitl_mock.params_proto import PX4_ACTUATOR_SET_FUNCTION, SERVO_FREE_FUNCTIONS, ParamTable
+from sitl_mock.params_proto import ParamTable
+from sitl_mock.commands import COMMANDS, PX4_TAKEOFF_ALT, unsupported
+from sitl_mock.messages import BUILDERS
 from sitl_mock.servos import Servos
 from sitl_mock.setpoints import GuidedTarget, parse_ardupilot, parse_px4
-from sitl_mock.telemetry import DATA_STREAMS, STREAMABLE, Scheduler, ned_to_global
+from sitl_mock.telemetry import DATA_STREAMS, Scheduler
 
 __all__ = ["Autopilot", "Status", "GuidedTarget"]
 
@@ -43,9 +50,7 @@ M = mavlink
 TICK_S = 0.01
 AUTO_DISARM_S = 10.0            # ArduPilot DISARM_DELAY / PX4 COM_DISARM_PRFLT
 FACE_TRAVEL_MIN_SPEED = 0.1     # m/s of commanded velocity before the nose follows it
-PX4_TAKEOFF_ALT = 2.5           # MIS_TAKEOFF_ALT
 ARDUPILOT_LAND_ALT_LOW = 10.0   # LAND_ALT_LOW: below it, descend at LAND_SPEED
-FORCE_MAGIC = 21196             # param2 of ARM_DISARM that skips the checks
 RC_OVERRIDE_TIME_S = 3.0        # ArduPilot RC_OVERRIDE_TIME
 
 
@@ -456,12 +461,12 @@ class Autopilot:
         if not self._for_me(m.target_system, m.target_component):
             return []
         p = (m.param1, m.param2, m.param3, m.param4, float(m.x), float(m.y), float(m.z))
-        return self._command(m.command, p, t, frame=m.frame)
+        return self._command(m.command, p, t)
 
-    def _command(self, cmd: int, p: tuple, t: float, frame: int | None = None) -> list:
+    def _command(self, cmd: int, p: tuple, t: float) -> list:
         out: list = []
         try:
-            res = _COMMANDS.get(cmd, _cmd_unsupported)(self, p, t, out)
+            res = COMMANDS.get(cmd, unsupported)(self, p, t, out)
         except (ValueError, OverflowError):     # NaN/inf where an integer is needed
             res, out = M.MAV_RESULT_DENIED, []
         return [self._ack(cmd, res)] + out
@@ -609,61 +614,9 @@ class Autopilot:
     def _measured(self) -> VehicleTruth:
         return self.sensors.measure(self.vehicle.truth())
 
-    def _base_mode(self) -> int:
-        b = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
-        beh = self.profile.behaviour.get(self.mode)
-        if self._is_ap:
-            b |= M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
-        if beh in (P.GUIDED, P.HOLD, P.LAND, P.RTL, P.TAKEOFF):
-            b |= M.MAV_MODE_FLAG_GUIDED_ENABLED
-        if self.armed:
-            b |= M.MAV_MODE_FLAG_SAFETY_ARMED
-        return b
-
-    def landed_state(self) -> int:
-        if not self.armed:
-            return M.MAV_LANDED_STATE_ON_GROUND
-        if self.phase in ("takeoff", "takeoff_spool"):
-            return M.MAV_LANDED_STATE_TAKEOFF
-        tr = self.vehicle.truth()
-        if tr.landed:
-            return M.MAV_LANDED_STATE_ON_GROUND
-        beh = self.profile.behaviour.get(self.mode)
-        if beh == P.LAND or self.phase == "land":
-            return M.MAV_LANDED_STATE_LANDING
-        return M.MAV_LANDED_STATE_IN_AIR
-
     def _build(self, msg_id: int, t: float):
-        b = _BUILDERS.get(msg_id)
+        b = BUILDERS.get(msg_id)
         return b(self, t) if b else None
-
-    def _b_heartbeat(self, t):
-        status = M.MAV_STATE_ACTIVE if self.armed else M.MAV_STATE_STANDBY
-        return M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, self.profile.autopilot,
-                                           self._base_mode(), self.profile.modes[self.mode], status, 3)
-
-    def _b_sys_status(self, t):
-        S = M
-        sensors = (S.MAV_SYS_STATUS_SENSOR_3D_GYRO | S.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-                   | S.MAV_SYS_STATUS_SENSOR_3D_MAG | S.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
-                   | S.MAV_SYS_STATUS_SENSOR_GPS | S.MAV_SYS_STATUS_AHRS
-                   | S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | S.MAV_SYS_STATUS_SENSOR_BATTERY
-                   | S.MAV_SYS_STATUS_PREARM_CHECK)
-        health = sensors
-        if not self.origin:
-            health &= ~(S.MAV_SYS_STATUS_SENSOR_GPS | S.MAV_SYS_STATUS_AHRS)
-        if not self.prearm_ok:
-            health &= ~S.MAV_SYS_STATUS_PREARM_CHECK
-        return M.MAVLink_sys_status_message(sensors, sensors, health, 150, 12600, 1200, 100,
-                                            0, 0, 0, 0, 0, 0)
-
-    def _b_system_time(self, t):
-        return M.MAVLink_system_time_message(int((self.unix_epoch_s + t) * 1e6), self._time_boot_ms(t))
-
-    def _b_attitude(self, t):
-        tr = self._measured()
-        r = tr.rates_frd
-        return M.MAVLink_attitude_message(self._time_boot_ms(t), tr.roll, tr.pitch, tr.yaw, r[0], r[1], r[2])
 
     def _pos_source(self) -> VehicleTruth | None:
         if not self.origin:
@@ -672,243 +625,11 @@ class Autopilot:
             return self.frozen_pos
         return self._measured()
 
-    def _b_local_position(self, t):
-        tr = self._pos_source()
-        if tr is None:
-            return None                     # no origin yet: not sent at all
-        boot_ms = self._time_boot_ms(tr.t_s if self.estimate_fault == "stale" else t)
-        if self.estimate_fault == "nan":
-            nan = float("nan")
-            return M.MAVLink_local_position_ned_message(boot_ms, nan, nan, nan, nan, nan, nan)
-        p, v = tr.pos_ned, tr.vel_ned
-        return M.MAVLink_local_position_ned_message(boot_ms, p[0], p[1], p[2], v[0], v[1], v[2])
-
-    def _b_global_position(self, t):
-        tr = self._pos_source()
-        if tr is None:
-            return None
-        p, v = tr.pos_ned, tr.vel_ned
-        if self.estimate_fault == "nan":
-            p = v = (0.0, 0.0, 0.0)
-        lat, lon, alt = ned_to_global(self.ap.home, p[0], p[1], p[2])
-        hdg = int(round(math.degrees(tr.yaw) * 100.0)) % 36000
-        clamp16 = (lambda x: max(-32768, min(32767, int(round(x * 100.0)))))
-        return M.MAVLink_global_position_int_message(
-            self._time_boot_ms(t), int(round(lat * 1e7)), int(round(lon * 1e7)),
-            int(round(alt * 1000.0)), int(round((self.home_ned[2] - p[2]) * 1000.0)),
-            clamp16(v[0]), clamp16(v[1]), clamp16(v[2]), hdg)
-
-    def _b_gps_raw(self, t):
-        lat, lon, alt = ned_to_global(self.ap.home, *self.vehicle.truth().pos_ned)
-        fix = 3 if self.origin else 1
-        return M.MAVLink_gps_raw_int_message(int((t - self.boot_s) * 1e6), fix, int(lat * 1e7),
-                                             int(lon * 1e7), int(alt * 1000), 80, 120, 0, 65535,
-                                             12 if self.origin else 0)
-
-    def _b_servo_output(self, t):
-        r = self.servos.raw()
-        return M.MAVLink_servo_output_raw_message(int((t - self.boot_s) * 1e6) & 0xFFFFFFFF, 0, *r)
-
-    def _b_position_target(self, t):
-        g = self.guided
-        if g is None or self.profile.behaviour.get(self.mode) != P.GUIDED:
-            return None
-        pos = g.pos_ned or (0.0, 0.0, 0.0)
-        v, a = g.vel_ned, g.accel_ned
-        return M.MAVLink_position_target_local_ned_message(
-            self._time_boot_ms(t), M.MAV_FRAME_LOCAL_NED, g.type_mask, pos[0], pos[1], pos[2],
-            v[0], v[1], v[2], a[0], a[1], a[2], g.yaw_ned or 0.0, g.yaw_rate_ned)
-
-    def _b_home(self, t):
-        if not self.origin:
-            return None
-        lat, lon, alt = ned_to_global(self.ap.home, *self.home_ned)
-        return M.MAVLink_home_position_message(int(lat * 1e7), int(lon * 1e7), int(alt * 1000),
-                                               self.home_ned[0], self.home_ned[1], self.home_ned[2],
-                                               [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
-                                               int((self.unix_epoch_s + t) * 1e6))
-
-    def _b_ext_state(self, t):
-        return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, self.landed_state())
-
-    def _b_vfr_hud(self, t):
-        tr = self.vehicle.truth()
-        gs = math.hypot(tr.vel_ned[0], tr.vel_ned[1])
-        return M.MAVLink_vfr_hud_message(gs, gs, int(round(math.degrees(tr.yaw))) % 360,
-                                         int(round(tr.thrust_ratio * 100)), -tr.pos_ned[2], -tr.vel_ned[2])
-
-    def autopilot_version(self):
-        caps = (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-                | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT)
-        return M.MAVLink_autopilot_version_message(caps, 0x04070000, 0, 0, 0, [0] * 8, [0] * 8,
-                                                   [0] * 8, 0x1209, 0x5740, 0x4D4F434B00000000 + self.sysid)
-
-
 def _param_id(raw) -> str:
     if isinstance(raw, bytes):
         raw = raw.decode("ascii", "replace")
     return raw.split("\x00", 1)[0]
 
-
-# --- commands ---------------------------------------------------------------
-# Each returns a MAV_RESULT and may append extra messages to ``out``.
-
-def _cmd_unsupported(ap: Autopilot, p, t, out) -> int:
-    return M.MAV_RESULT_UNSUPPORTED
-
-
-def _cmd_arm(ap: Autopilot, p, t, out) -> int:
-    force = int(round(p[1])) == FORCE_MAGIC
-    if p[0] >= 0.5:
-        return ap._arm(t, force)
-    if not ap.armed:
-        return M.MAV_RESULT_ACCEPTED
-    if not ap.vehicle.truth().landed and not force:
-        ap._text(M.MAV_SEVERITY_CRITICAL, "Disarm: vehicle is flying" if ap._is_ap
-                 else "Disarming denied: not landed")
-        return ap.profile.refuse
-    ap._disarm(t)
-    return M.MAV_RESULT_ACCEPTED
-
-
-def _cmd_do_set_mode(ap: Autopilot, p, t, out) -> int:
-    if not int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-        return M.MAV_RESULT_DENIED            # ArduPilot: "supported but invalid parameters"
-    if ap._is_ap:
-        custom = int(p[1])
-    else:
-        custom = P.px4_custom_mode(int(p[1]), int(p[2]))
-    name = ap.profile.mode_name(custom)
-    return ap.set_mode(name, t) if name else ap.profile.refuse
-
-
-def _cmd_takeoff(ap: Autopilot, p, t, out) -> int:
-    tr = ap.vehicle.truth()
-    if ap._is_ap:
-        if ap.mode != "GUIDED" or not ap.armed or not tr.landed or \
-                ap.phase in ("takeoff", "takeoff_spool"):
-            return M.MAV_RESULT_FAILED
-        alt = p[6] if math.isfinite(p[6]) else 0.0
-        if alt <= 0.0:
-            return M.MAV_RESULT_FAILED
-        ap._start_takeoff(alt, t)
-        return M.MAV_RESULT_ACCEPTED
-    # PX4: param7 is AMSL; NaN means MIS_TAKEOFF_ALT above home.
-    if not ap.armed or not tr.landed or not ap.origin:
-        return M.MAV_RESULT_TEMPORARILY_REJECTED
-    alt = p[6] - ap.ap.home[2] if math.isfinite(p[6]) else PX4_TAKEOFF_ALT
-    if alt <= 0.0:
-        return M.MAV_RESULT_DENIED
-    ap.mode = "AUTO.TAKEOFF"
-    ap._start_takeoff(alt, t)
-    return M.MAV_RESULT_ACCEPTED
-
-
-def _cmd_land(ap: Autopilot, p, t, out) -> int:
-    return ap.set_mode(ap.profile.land_mode, t)
-
-
-def _cmd_rtl(ap: Autopilot, p, t, out) -> int:
-    return ap.set_mode(ap.profile.rtl_mode, t)
-
-
-def _cmd_set_servo(ap: Autopilot, p, t, out) -> int:
-    if not ap._is_ap:
-        return M.MAV_RESULT_UNSUPPORTED           # PX4 has no DO_SET_SERVO
-    n, pwm = int(round(p[0])), p[1]
-    if not 1 <= n <= 16 or not math.isfinite(pwm) or not 0 <= pwm <= 65535:
-        return M.MAV_RESULT_FAILED
-    if ap.params.output_function(n) not in SERVO_FREE_FUNCTIONS:
-        ap._text(M.MAV_SEVERITY_WARNING, f"Channel {n} is already in use")
-        return M.MAV_RESULT_FAILED
-    ap.servos.set(n, pwm)
-    return M.MAV_RESULT_ACCEPTED
-
-
-def _cmd_set_actuator(ap: Autopilot, p, t, out) -> int:
-    if ap._is_ap:
-        return M.MAV_RESULT_UNSUPPORTED
-    index = int(round(p[6])) if math.isfinite(p[6]) else 0
-    if index != 0:
-        return M.MAV_RESULT_DENIED                # only the first set of six exists here
-    vals = p[:6]
-    if any(math.isfinite(v) and not -1.0 <= v <= 1.0 for v in vals):
-        return M.MAV_RESULT_DENIED
-    for out_n in range(1, 17):
-        fn = ap.params.output_function(out_n)
-        k = fn - PX4_ACTUATOR_SET_FUNCTION
-        if 0 <= k < 6 and math.isfinite(vals[k]):
-            ap.servos.set(out_n, 1500.0 + 500.0 * vals[k])
-    return M.MAV_RESULT_ACCEPTED
-
-
-def _cmd_set_interval(ap: Autopilot, p, t, out) -> int:
-    msg_id, us = int(round(p[0])), p[1]
-    if msg_id not in STREAMABLE:
-        return M.MAV_RESULT_FAILED
-    # ArduPilot's reading: 0 default, -1 stop, below 1 ms -> 1 ms, above 60 s -> 60 s.
-    if us == 0:
-        ap.sched.reset_default(msg_id, t)
-    elif us == -1:
-        ap.sched.set_interval(msg_id, 0.0, t)
-    else:
-        ap.sched.set_interval(msg_id, min(max(us, 1000.0), 60e6) * 1e-6, t)
-    return M.MAV_RESULT_ACCEPTED
-
-
-def _cmd_get_interval(ap: Autopilot, p, t, out) -> int:
-    msg_id = int(round(p[0]))
-    if not 0 <= msg_id <= 0xFFFF:
-        return M.MAV_RESULT_FAILED
-    if msg_id not in STREAMABLE:
-        out.append(M.MAVLink_message_interval_message(msg_id, 0))       # not available
-        return M.MAV_RESULT_FAILED
-    out.append(M.MAVLink_message_interval_message(msg_id, ap.sched.interval_us(msg_id)))
-    return M.MAV_RESULT_ACCEPTED
-
-
-def _cmd_request_message(ap: Autopilot, p, t, out) -> int:
-    msg_id = int(round(p[0]))
-    if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-        out.append(ap.autopilot_version())
-        return M.MAV_RESULT_ACCEPTED
-    m = ap._build(msg_id, t) if msg_id in STREAMABLE else None
-    if m is None:
-        return M.MAV_RESULT_FAILED
-    out.append(m)
-    return M.MAV_RESULT_ACCEPTED
-
-
-def _cmd_capabilities(ap: Autopilot, p, t, out) -> int:
-    out.append(ap.autopilot_version())
-    return M.MAV_RESULT_ACCEPTED
-
-
-def _cmd_reboot(ap: Autopilot, p, t, out) -> int:
-    if int(round(p[0])) != 1:
-        return M.MAV_RESULT_UNSUPPORTED
-    if ap.armed:
-        return M.MAV_RESULT_FAILED
-    # The ack goes out first; the reboot happens at the next tick.
-    ap._pending_reboot = True
-    return M.MAV_RESULT_ACCEPTED
-
-
-_COMMANDS = {
-    M.MAV_CMD_COMPONENT_ARM_DISARM: _cmd_arm,
-    M.MAV_CMD_DO_SET_MODE: _cmd_do_set_mode,
-    M.MAV_CMD_NAV_TAKEOFF: _cmd_takeoff,
-    M.MAV_CMD_NAV_LAND: _cmd_land,
-    M.MAV_CMD_NAV_RETURN_TO_LAUNCH: _cmd_rtl,
-    M.MAV_CMD_DO_SET_SERVO: _cmd_set_servo,
-    M.MAV_CMD_DO_SET_ACTUATOR: _cmd_set_actuator,
-    M.MAV_CMD_SET_MESSAGE_INTERVAL: _cmd_set_interval,
-    M.MAV_CMD_GET_MESSAGE_INTERVAL: _cmd_get_interval,
-    M.MAV_CMD_REQUEST_MESSAGE: _cmd_request_message,
-    M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: _cmd_capabilities,
-    M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN: _cmd_reboot,
-}
 
 _HANDLERS = {
     "COMMAND_LONG": Autopilot._on_command_long,
@@ -922,19 +643,4 @@ _HANDLERS = {
     "MISSION_REQUEST_LIST": Autopilot._on_mission_request_list,
     "TIMESYNC": Autopilot._on_timesync,
     "RC_CHANNELS_OVERRIDE": Autopilot._on_rc_override,
-}
-
-_BUILDERS = {
-    M.MAVLINK_MSG_ID_HEARTBEAT: Autopilot._b_heartbeat,
-    M.MAVLINK_MSG_ID_SYS_STATUS: Autopilot._b_sys_status,
-    M.MAVLINK_MSG_ID_SYSTEM_TIME: Autopilot._b_system_time,
-    M.MAVLINK_MSG_ID_ATTITUDE: Autopilot._b_attitude,
-    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: Autopilot._b_local_position,
-    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: Autopilot._b_global_position,
-    M.MAVLINK_MSG_ID_GPS_RAW_INT: Autopilot._b_gps_raw,
-    M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: Autopilot._b_servo_output,
-    M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: Autopilot._b_position_target,
-    M.MAVLINK_MSG_ID_HOME_POSITION: Autopilot._b_home,
-    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: Autopilot._b_ext_state,
-    M.MAVLINK_MSG_ID_VFR_HUD: Autopilot._b_vfr_hud,
 }

@@ -9,7 +9,6 @@ the names the real autopilots use where one exists (``GUID_TIMEOUT``,
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 from pathlib import Path
 

@@ -1,0 +1,189 @@
+"""COMMAND_LONG / COMMAND_INT handlers: each returns the MAV_RESULT the real autopilot would.
+
+A handler is ``f(ap, params, t, out) -> MAV_RESULT``; ``params`` are the
+seven floats (COMMAND_INT's x, y, z as params 5-7), ``out`` collects any
+reply besides the COMMAND_ACK (MESSAGE_INTERVAL, AUTOPILOT_VERSION, ...).
+A command we do not know is UNSUPPORTED, as on both autopilots.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from sitl_mock import profiles as P
+from sitl_mock.messages import autopilot_version
+from sitl_mock.params_proto import PX4_ACTUATOR_SET_FUNCTION, SERVO_FREE_FUNCTIONS
+from sitl_mock.telemetry import STREAMABLE
+
+if TYPE_CHECKING:
+    from sitl_mock.autopilot import Autopilot
+
+__all__ = ["COMMANDS", "unsupported"]
+
+M = mavlink
+FORCE_MAGIC = 21196             # param2 of ARM_DISARM that skips the checks
+PX4_TAKEOFF_ALT = 2.5           # MIS_TAKEOFF_ALT
+
+
+# Each returns a MAV_RESULT and may append extra messages to ``out``.
+
+def unsupported(ap: "Autopilot", p, t, out) -> int:
+    return M.MAV_RESULT_UNSUPPORTED
+
+
+def arm(ap: "Autopilot", p, t, out) -> int:
+    force = p[1] == FORCE_MAGIC
+    if p[0] == 1.0:
+        return ap._arm(t, force)
+    if p[0] != 0.0:
+        return M.MAV_RESULT_UNSUPPORTED       # ArduPilot: neither 1 (arm) nor 0 (disarm)
+    if not ap.armed:
+        return M.MAV_RESULT_ACCEPTED
+    if not ap.vehicle.truth().landed and not force:
+        ap._text(M.MAV_SEVERITY_CRITICAL, "Disarm: vehicle is flying" if ap._is_ap
+                 else "Disarming denied: not landed")
+        return ap.profile.refuse
+    ap._disarm(t)
+    return M.MAV_RESULT_ACCEPTED
+
+
+def do_set_mode(ap: "Autopilot", p, t, out) -> int:
+    if not int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+        return M.MAV_RESULT_DENIED            # ArduPilot: "supported but invalid parameters"
+    if ap._is_ap:
+        custom = int(p[1])
+    else:
+        custom = P.px4_custom_mode(int(p[1]), int(p[2]))
+    name = ap.profile.mode_name(custom)
+    return ap.set_mode(name, t) if name else ap.profile.refuse
+
+
+def takeoff(ap: "Autopilot", p, t, out) -> int:
+    tr = ap.vehicle.truth()
+    if ap._is_ap:
+        if ap.mode != "GUIDED" or not ap.armed or not tr.landed or \
+                ap.phase in ("takeoff", "takeoff_spool"):
+            return M.MAV_RESULT_FAILED
+        alt = p[6] if math.isfinite(p[6]) else 0.0
+        if alt <= 0.0:
+            return M.MAV_RESULT_FAILED
+        ap._start_takeoff(alt, t)
+        return M.MAV_RESULT_ACCEPTED
+    # PX4: param7 is AMSL; NaN means MIS_TAKEOFF_ALT above home.
+    if not ap.armed or not tr.landed or not ap.origin:
+        return M.MAV_RESULT_TEMPORARILY_REJECTED
+    alt = p[6] - ap.ap.home[2] if math.isfinite(p[6]) else PX4_TAKEOFF_ALT
+    if alt <= 0.0:
+        return M.MAV_RESULT_DENIED
+    ap.mode = "AUTO.TAKEOFF"
+    ap._start_takeoff(alt, t)
+    return M.MAV_RESULT_ACCEPTED
+
+
+def land(ap: "Autopilot", p, t, out) -> int:
+    return ap.set_mode(ap.profile.land_mode, t)
+
+
+def rtl(ap: "Autopilot", p, t, out) -> int:
+    return ap.set_mode(ap.profile.rtl_mode, t)
+
+
+def set_servo(ap: "Autopilot", p, t, out) -> int:
+    if not ap._is_ap:
+        return M.MAV_RESULT_UNSUPPORTED           # PX4 has no DO_SET_SERVO
+    n, pwm = int(round(p[0])), p[1]
+    if not 1 <= n <= 16 or not math.isfinite(pwm) or not 0 <= pwm <= 65535:
+        return M.MAV_RESULT_FAILED
+    if ap.params.output_function(n) not in SERVO_FREE_FUNCTIONS:
+        ap._text(M.MAV_SEVERITY_WARNING, f"Channel {n} is already in use")
+        return M.MAV_RESULT_FAILED
+    ap.servos.set(n, pwm)
+    return M.MAV_RESULT_ACCEPTED
+
+
+def set_actuator(ap: "Autopilot", p, t, out) -> int:
+    if ap._is_ap:
+        return M.MAV_RESULT_UNSUPPORTED
+    index = int(round(p[6])) if math.isfinite(p[6]) else 0
+    if index != 0:
+        return M.MAV_RESULT_DENIED                # only the first set of six exists here
+    vals = p[:6]
+    if any(math.isfinite(v) and not -1.0 <= v <= 1.0 for v in vals):
+        return M.MAV_RESULT_DENIED
+    for out_n in range(1, 17):
+        fn = ap.params.output_function(out_n)
+        k = fn - PX4_ACTUATOR_SET_FUNCTION
+        if 0 <= k < 6 and math.isfinite(vals[k]):
+            ap.servos.set(out_n, 1500.0 + 500.0 * vals[k])
+    return M.MAV_RESULT_ACCEPTED
+
+
+def set_interval(ap: "Autopilot", p, t, out) -> int:
+    msg_id, us = int(round(p[0])), p[1]
+    if msg_id not in STREAMABLE:
+        return M.MAV_RESULT_FAILED
+    # ArduPilot's reading: 0 default, -1 stop, below 1 ms -> 1 ms, above 60 s -> 60 s.
+    if us == 0:
+        ap.sched.reset_default(msg_id, t)
+    elif us == -1:
+        ap.sched.set_interval(msg_id, 0.0, t)
+    else:
+        ap.sched.set_interval(msg_id, min(max(us, 1000.0), 60e6) * 1e-6, t)
+    return M.MAV_RESULT_ACCEPTED
+
+
+def get_interval(ap: "Autopilot", p, t, out) -> int:
+    msg_id = int(round(p[0]))
+    if not 0 <= msg_id <= 0xFFFF:
+        return M.MAV_RESULT_FAILED
+    if msg_id not in STREAMABLE:
+        out.append(M.MAVLink_message_interval_message(msg_id, 0))       # not available
+        return M.MAV_RESULT_FAILED
+    out.append(M.MAVLink_message_interval_message(msg_id, ap.sched.interval_us(msg_id)))
+    return M.MAV_RESULT_ACCEPTED
+
+
+def request_message(ap: "Autopilot", p, t, out) -> int:
+    msg_id = int(round(p[0]))
+    if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+        out.append(autopilot_version(ap))
+        return M.MAV_RESULT_ACCEPTED
+    m = ap._build(msg_id, t) if msg_id in STREAMABLE else None
+    if m is None:
+        return M.MAV_RESULT_FAILED
+    out.append(m)
+    return M.MAV_RESULT_ACCEPTED
+
+
+def capabilities(ap: "Autopilot", p, t, out) -> int:
+    out.append(autopilot_version(ap))
+    return M.MAV_RESULT_ACCEPTED
+
+
+def reboot(ap: "Autopilot", p, t, out) -> int:
+    if int(round(p[0])) != 1:
+        return M.MAV_RESULT_UNSUPPORTED
+    if ap.armed:
+        return M.MAV_RESULT_FAILED
+    # The ack goes out first; the reboot happens at the next tick.
+    ap._pending_reboot = True
+    return M.MAV_RESULT_ACCEPTED
+
+
+COMMANDS = {
+    M.MAV_CMD_COMPONENT_ARM_DISARM: arm,
+    M.MAV_CMD_DO_SET_MODE: do_set_mode,
+    M.MAV_CMD_NAV_TAKEOFF: takeoff,
+    M.MAV_CMD_NAV_LAND: land,
+    M.MAV_CMD_NAV_RETURN_TO_LAUNCH: rtl,
+    M.MAV_CMD_DO_SET_SERVO: set_servo,
+    M.MAV_CMD_DO_SET_ACTUATOR: set_actuator,
+    M.MAV_CMD_SET_MESSAGE_INTERVAL: set_interval,
+    M.MAV_CMD_GET_MESSAGE_INTERVAL: get_interval,
+    M.MAV_CMD_REQUEST_MESSAGE: request_message,
+    M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: capabilities,
+    M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN: reboot,
+}
