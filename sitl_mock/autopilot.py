@@ -38,6 +38,7 @@ from sitl_mock import profiles as P
 from sitl_mock.config import MockConfig
 from sitl_mock.dynamics import Demand, Sensors, Vehicle, VehicleTruth
 from sitl_mock.params_proto import ParamTable
+from sitl_mock.arm import ArmReaction
 from sitl_mock.commands import COMMANDS, PX4_TAKEOFF_ALT, unsupported
 from sitl_mock.messages import BUILDERS
 from sitl_mock.servos import Servos
@@ -81,6 +82,7 @@ class Autopilot:
         self.vehicle.steps = int(round(now_s / self.vehicle.h))
         self.sensors = Sensors(cfg.noise)
         self.servos = Servos(cfg.servo)
+        self.arm = ArmReaction(cfg.arm, cfg.dynamics.mass_kg)
         self.t0 = now_s
         self.faults_done: set[str] = set()
         self.estimate_fault: str | None = None
@@ -197,6 +199,7 @@ class Autopilot:
         self.servos.step(TICK_S)
         self._outputs_motors()
         tr = self.vehicle.truth()
+        self.vehicle.reaction_ned = self.arm.step(self.servos.value, tr.yaw, TICK_S)
         beh = self.profile.behaviour.get(self.mode, P.HOLD)
         # Timeouts of the external setpoint stream.
         if beh == P.GUIDED and self.guided is not None:
@@ -546,6 +549,8 @@ class Autopilot:
         self.vehicle.wind.p = cfg.wind
         self.sensors.p = cfg.noise
         self.servos.p = cfg.servo
+        self.arm.p = cfg.arm
+        self.arm.mass_kg = cfg.dynamics.mass_kg
 
     def _param_value(self, index: int) -> object:
         name = self.params.names[index]

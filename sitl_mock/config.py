@@ -15,7 +15,7 @@ from pathlib import Path
 from companion.params import Invalid, build, param
 from companion.tomlfile import read_toml, resolve
 
-__all__ = ["DynamicsParams", "WindParams", "NoiseParams", "ServoParams", "AutopilotParams",
+__all__ = ["DynamicsParams", "WindParams", "NoiseParams", "ServoParams", "ArmParams", "AutopilotParams",
            "FaultParams", "MockConfig", "load_config", "MAV_PARAMS"]
 
 
@@ -86,6 +86,27 @@ class ServoParams:
 
 
 @dataclass(frozen=True)
+class ArmParams:
+    """The 3-DOF arm as the mock sees it: servo outputs -> joint angles -> reaction on the body.
+
+    Joint 1 turns about the body's vertical axis, joints 2 and 3 about the
+    horizontal one (DESIGN.md section 2); link masses sit at link midpoints.
+    """
+    enabled: bool = param(True, doc="apply the arm's reaction acceleration to the body")
+    outputs: tuple[int, ...] = param((9, 10, 11), length=3, min=1, max=16, doc="servo outputs of joints 1-3")
+    pwm_zero: tuple[float, ...] = param((1500.0, 1500.0, 1500.0), unit="us", length=3, min=500.0, max=2500.0,
+                                        doc="PWM at joint angle 0")
+    rad_per_us: tuple[float, ...] = param((0.0031416, 0.0031416, 0.0031416), unit="rad/us", length=3,
+                                          doc="joint angle per microsecond (sign = direction)")
+    l1_m: float = param(0.10, unit="m", min=0.0, doc="shoulder below the centre of gravity")
+    l2_m: float = param(0.25, unit="m", min=0.0, doc="upper-arm length")
+    l3_m: float = param(0.20, unit="m", min=0.0, doc="forearm length")
+    m2_kg: float = param(0.15, unit="kg", min=0.0, doc="upper-arm mass")
+    m3_kg: float = param(0.10, unit="kg", min=0.0, doc="forearm + gripper mass")
+    reaction_max: float = param(30.0, unit="m/s^2", gt=0.0, doc="clamp of the reaction acceleration (guards against jumps)")
+
+
+@dataclass(frozen=True)
 class AutopilotParams:
     profile: str = param("ardupilot", choices=("ardupilot", "px4"))
     sysid: int = param(1, min=1, max=255)
@@ -132,6 +153,7 @@ class MockConfig:
     wind: WindParams = param(WindParams())
     noise: NoiseParams = param(NoiseParams())
     servo: ServoParams = param(ServoParams())
+    arm: ArmParams = param(ArmParams())
     autopilot: AutopilotParams = param(AutopilotParams())
     faults: FaultParams = param(FaultParams())
 

@@ -34,7 +34,7 @@ autopilot's fast loop running against the physical vehicle:
    velocity NED, roll, pitch and their rates, yaw, yaw rate, specific thrust::
 
        p'     = v
-       v'     = T * (-R e_z) + g e_z - (c_l/m) v_a - (c_q/m) |v_a| v_a ,  v_a = v - wind
+       v'     = T * (-R e_z) + g e_z - (c_l/m) v_a - (c_q/m) |v_a| v_a + a_arm ,  v_a = v - wind
        phi''  = wn^2 (phi_c - phi) - 2 zeta wn phi'        (same for theta)
        psi'   = r ;   r'' = wy^2 (r_c - r) - 2 zeta_y wy r'   (yaw-rate lag)
        T'     = (T_c - T) / tau_motor
@@ -43,7 +43,8 @@ autopilot's fast loop running against the physical vehicle:
    (d >= 0, NED, home at 0) stops the fall and, while the thrust cannot lift
    the vehicle, holds it still and level.
 
-Wind is steady plus first-order Gauss-Markov gusts, sensor noise is Gaussian;
+``a_arm`` is the arm's reaction on the body (:mod:`sitl_mock.arm`), zero
+while the arm is still. Wind is steady plus first-order Gauss-Markov gusts, sensor noise is Gaussian;
 both use their own seeded ``random.Random``, so they too repeat exactly.
 """
 
@@ -123,7 +124,12 @@ def coeffs(p: DynamicsParams) -> Coeffs:
 
 
 def f(t: float, x: list[float], u: tuple, c: Coeffs) -> list[float]:
-    """Plant derivative. ``u = (roll_c, pitch_c, yaw_rate_c, thrust_c, wind_n, wind_e, wind_d)``."""
+    """Plant derivative.
+
+    ``u = (roll_c, pitch_c, yaw_rate_c, thrust_c, wind_n, wind_e, wind_d,
+    react_n, react_e, react_d)``: attitude/thrust commands, wind velocity
+    (m/s NED) and the arm's reaction acceleration on the body (m/s^2 NED).
+    """
     roll, pitch, yaw, thrust = x[6], x[7], x[10], x[12]
     cr, sr = math.cos(roll), math.sin(roll)
     cp, sp = math.cos(pitch), math.sin(pitch)
@@ -131,9 +137,9 @@ def f(t: float, x: list[float], u: tuple, c: Coeffs) -> list[float]:
     van, vae, vad = x[3] - u[4], x[4] - u[5], x[5] - u[6]
     speed = math.sqrt(van * van + vae * vae + vad * vad)
     k = c.cl_m + c.cq_m * speed
-    an = -thrust * (cr * sp * cy + sr * sy) - k * van
-    ae = -thrust * (cr * sp * sy - sr * cy) - k * vae
-    ad = c.g - thrust * cr * cp - k * vad
+    an = -thrust * (cr * sp * cy + sr * sy) - k * van + u[7]
+    ae = -thrust * (cr * sp * sy - sr * cy) - k * vae + u[8]
+    ad = c.g - thrust * cr * cp - k * vad + u[9]
     return [x[3], x[4], x[5], an, ae, ad,
             x[8], x[9],
             c.wn2 * (u[0] - roll) - c.two_zeta_wn * x[8],
@@ -360,6 +366,7 @@ class Vehicle:
         self.wind = Wind(wind or WindParams())
         self.landed = True
         self.u = (0.0, 0.0, 0.0, 0.0)
+        self.reaction_ned = (0.0, 0.0, 0.0)    # set by the arm model (sitl_mock.arm)
         self._truth: VehicleTruth | None = None
         self._truth_step = -1
 
@@ -380,7 +387,9 @@ class Vehicle:
         u4 = self.inner.step(d, x, h)
         self.u = u4
         w = self.wind.step(h)
-        x = rk4_step(self.steps * h, x, (u4[0], u4[1], u4[2], u4[3], w[0], w[1], w[2]), self.c, h)
+        r = self.reaction_ned
+        x = rk4_step(self.steps * h, x, (u4[0], u4[1], u4[2], u4[3], w[0], w[1], w[2], r[0], r[1], r[2]),
+                     self.c, h)
         # Ground contact: no penetration; on the ground without lift it sits still, level.
         if x[PD] >= 0.0:
             lift = x[THRUST] * math.cos(x[ROLL]) * math.cos(x[PITCH])
@@ -422,7 +431,7 @@ class Vehicle:
         rates = (x[ROLL_RATE] - math.sin(x[PITCH]) * x[YAW_RATE],
                  cr * x[PITCH_RATE] + sr * cp * x[YAW_RATE],
                  -sr * x[PITCH_RATE] + cr * cp * x[YAW_RATE])
-        acc = f(self.t, x, (*self.u, 0.0, 0.0, 0.0), c)
+        acc = f(self.t, x, (*self.u, 0.0, 0.0, 0.0, *self.reaction_ned), c)
         return VehicleTruth(self.t, (x[0], x[1], x[2]), (x[3], x[4], x[5]),
                             (acc[3], acc[4], acc[5]), x[ROLL], x[PITCH], _wrap_pi(x[YAW]),
                             rates, min(max(x[THRUST] / c.thrust_max, 0.0), 1.0), self.landed)

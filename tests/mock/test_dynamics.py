@@ -74,7 +74,7 @@ def test_terminal_velocity_matches_drag_model():
     x = [0.0] * 14
     x[PITCH] = theta
     x[THRUST] = p.gravity / math.cos(theta)
-    u = (0.0, theta, 0.0, x[THRUST], 0.0, 0.0, 0.0)
+    u = (0.0, theta, 0.0, x[THRUST], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     h = 1.0 / p.physics_rate_hz
     for k in range(int(60 / h)):
         x = rk4_step(k * h, x, u, c, h)
