@@ -149,9 +149,14 @@ def f(t: float, x: list[float], u: tuple, c: Coeffs) -> list[float]:
             c.wy2 * (u[2] - x[11]) - c.two_zeta_wy * x[13]]
 
 
-def rk4_step(t: float, x: list[float], u: tuple, c: Coeffs, h: float) -> list[float]:
-    """One classic Runge-Kutta 4 step of ``f`` with ``u`` held (zero-order hold)."""
-    k1 = f(t, x, u, c)
+def rk4_step(t: float, x: list[float], u: tuple, c: Coeffs, h: float,
+             k1: list[float] | None = None) -> list[float]:
+    """One classic Runge-Kutta 4 step of ``f`` with ``u`` held (zero-order hold).
+
+    ``k1`` may be passed when the caller already evaluated ``f(t, x, u, c)``.
+    """
+    if k1 is None:
+        k1 = f(t, x, u, c)
     hh = 0.5 * h
     k2 = f(t + hh, [a + hh * b for a, b in zip(x, k1)], u, c)
     k3 = f(t + hh, [a + hh * b for a, b in zip(x, k2)], u, c)
@@ -369,6 +374,7 @@ class Vehicle:
         self.reaction_ned = (0.0, 0.0, 0.0)    # set by the arm model (sitl_mock.arm)
         self._truth: VehicleTruth | None = None
         self._truth_step = -1
+        self._accel = (0.0, 0.0, 0.0)
 
     @property
     def t(self) -> float:
@@ -388,8 +394,10 @@ class Vehicle:
         self.u = u4
         w = self.wind.step(h)
         r = self.reaction_ned
-        x = rk4_step(self.steps * h, x, (u4[0], u4[1], u4[2], u4[3], w[0], w[1], w[2], r[0], r[1], r[2]),
-                     self.c, h)
+        u = (u4[0], u4[1], u4[2], u4[3], w[0], w[1], w[2], r[0], r[1], r[2])
+        k1 = f(self.steps * h, x, u, self.c)
+        self._accel = (k1[3], k1[4], k1[5])     # acceleration at the step's start, for telemetry
+        x = rk4_step(self.steps * h, x, u, self.c, h, k1)
         # Ground contact: no penetration; on the ground without lift it sits still, level.
         if x[PD] >= 0.0:
             lift = x[THRUST] * math.cos(x[ROLL]) * math.cos(x[PITCH])
@@ -431,7 +439,7 @@ class Vehicle:
         rates = (x[ROLL_RATE] - math.sin(x[PITCH]) * x[YAW_RATE],
                  cr * x[PITCH_RATE] + sr * cp * x[YAW_RATE],
                  -sr * x[PITCH_RATE] + cr * cp * x[YAW_RATE])
-        acc = f(self.t, x, (*self.u, 0.0, 0.0, 0.0, *self.reaction_ned), c)
+        acc = self._accel
         return VehicleTruth(self.t, (x[0], x[1], x[2]), (x[3], x[4], x[5]),
-                            (acc[3], acc[4], acc[5]), x[ROLL], x[PITCH], _wrap_pi(x[YAW]),
+                            acc, x[ROLL], x[PITCH], _wrap_pi(x[YAW]),
                             rates, min(max(x[THRUST] / c.thrust_max, 0.0), 1.0), self.landed)
