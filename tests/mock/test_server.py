@@ -210,3 +210,40 @@ def test_real_time_interval_within_10_percent(udp_client):
         n = len([m for m in got if m.get_type() == "ATTITUDE"])
         assert n == pytest.approx(50.0 * (t1 - t0), rel=0.1)
         assert (t1 - t0) == pytest.approx(1.5, rel=0.1)       # simulated = wall at 1x
+
+
+def test_faults_over_a_socket_lockstep_server(udp_client):
+    from sitl_mock.config import with_changes
+    cfg = with_changes(fast_config(), "faults", loss=0.5, seed=4)
+    codec = new_codec(255, 190)
+    with MockServer(["udpin:127.0.0.1:0"], cfg, lockstep=True) as srv:
+        s = udp_client()
+        s.setblocking(False)
+        s.sendto(M.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(codec), ("127.0.0.1", srv.port))
+        srv.call(lambda ap, now: ap.sched.set_rate(M.MAVLINK_MSG_ID_ATTITUDE, 50.0, now))
+        got = []
+
+        def drain():
+            while True:
+                try:
+                    got.extend(codec.parse_buffer(s.recv(65535)) or [])
+                except BlockingIOError:
+                    return
+        for _ in range(200):
+            srv.step(0.05)
+            drain()
+        n = len([m for m in got if m.get_type() == "ATTITUDE"])
+        assert n == pytest.approx(250, rel=0.15)                 # half of 10 s x 50 Hz lost
+        srv.down_faults.cut()                                    # test API: cut the downlink
+        got.clear()
+        for _ in range(20):
+            srv.step(0.05)
+            drain()
+        assert not got
+        srv.down_faults.restore()
+        srv.call(lambda ap, now: ap.reboot(now))                 # test API: reboot
+        for _ in range(20):
+            srv.step(0.05)
+            drain()
+        assert not [m for m in got if m.get_type() == "HEARTBEAT"]   # 1 s into the 2 s gap
+    assert srv.error is None
