@@ -10,8 +10,8 @@ from hypothesis import strategies as st
 
 from sitl_mock.calibration import hovering_vehicle
 from sitl_mock.config import DynamicsParams, NoiseParams, WindParams
-from sitl_mock.dynamics import (PITCH, ROLL, THRUST, VN, Demand, Sensors, Vehicle, coeffs,
-                                rk4_step)
+from sitl_mock.dynamics import (PITCH, ROLL, THRUST, VN, Demand, InnerLoop, Sensors, Vehicle,
+                                coeffs, rk4_step)
 
 pytestmark = pytest.mark.timeout(60)
 P = DynamicsParams()
@@ -36,6 +36,24 @@ def test_step_63_percent_within_10_percent_of_model():
     # We pin it to the ArduCopter measurement the defaults were fitted to.
     t63 = _step_times(P)[0.63]
     assert t63 == pytest.approx(0.74, rel=0.10)
+
+
+def _shaper_t63(p: DynamicsParams) -> float:
+    """The model's expected 63 % time: that of its own jerk/accel-limited velocity target."""
+    il = InnerLoop(p)
+    h, t = 1.0 / p.physics_rate_hz, 0.0
+    while il.vt[0] < 0.632:
+        il._shape_xy(1.0, 0.0, h)
+        t += h
+    return t
+
+
+@pytest.mark.parametrize("jerk,accel", [(2.0, 2.5), (P.jerk_xy_max, 2.5), (6.0, 2.5), (P.jerk_xy_max, 1.5)])
+def test_step_63_percent_within_10_percent_of_shaped_target(jerk, accel):
+    # The velocity loop has the target's acceleration as feed-forward, so the
+    # vehicle follows the shaped target; the attitude and thrust lags stay small.
+    p = DynamicsParams(jerk_xy_max=jerk, accel_xy_max=accel)
+    assert _step_times(p)[0.63] == pytest.approx(_shaper_t63(p), rel=0.10)
 
 
 def test_step_slower_with_lower_jerk():
