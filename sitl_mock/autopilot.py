@@ -88,6 +88,8 @@ class Autopilot:
         self.estimate_fault: str | None = None
         self.rebooting_until = -math.inf
         self._src = (0, 0)
+        self.links: list[int] = [0]
+        self._link = 0                   # the link of the message being handled
         self._motors: list[int] | None = None
         self._after_reboot: list = []
         self.rc_override: dict[int, float] = {}
@@ -104,7 +106,8 @@ class Autopilot:
         self.armed_s = now_s
         self.origin = False
         self.prearm_ok = False
-        self.sched = Scheduler(self.profile.default_rates_hz, now_s)
+        # One stream schedule per link, as ArduPilot keeps one per channel.
+        self.scheds = {link: Scheduler(self.profile.default_rates_hz, now_s) for link in self.links}
         self.outbox: list = []
         self.guided: GuidedTarget | None = None
         self.last_sp_s = -math.inf
@@ -121,6 +124,17 @@ class Autopilot:
         self._pending_reboot = False
         self._text(M.MAV_SEVERITY_INFO, "ArduCopter V4.7.0-dev (mock)" if self._is_ap
                    else "PX4 v1.15 (mock)")
+
+    @property
+    def sched(self) -> Scheduler:
+        """The stream schedule of the link being served (link 0 outside a handler)."""
+        return self.scheds[self._link]
+
+    def add_link(self, link: int, now_s: float) -> None:
+        """Declare another link (endpoint): its own default streams from now on."""
+        if link not in self.scheds:
+            self.links.append(link)
+            self.scheds[link] = Scheduler(self.profile.default_rates_hz, now_s)
 
     @property
     def _is_ap(self) -> bool:
@@ -144,13 +158,15 @@ class Autopilot:
         return M.MAVLink_command_ack_message(command, result, 0, 0, src[0], src[1])
 
     # ----------------------------------------------------------------- time
-    def advance(self, now_s: float) -> list:
-        """Step physics and logic to ``now_s``; return the messages due meanwhile."""
+    def advance(self, now_s: float) -> list[tuple[int | None, object]]:
+        """Step physics and logic to ``now_s``; the messages due meanwhile as
+        ``(link, message)``, link None meaning every link."""
         v = self.vehicle
         h = v.h
         target = int(math.floor(now_s / h + 1e-9))
-        out = self.outbox
+        out: list = [(None, m) for m in self.outbox]
         self.outbox = []
+        scheds = list(self.scheds.items())
         while v.steps < target:
             v.step(self.demand)
             t = v.steps * h
@@ -159,15 +175,17 @@ class Autopilot:
                 self._tick(t)
                 if self.outbox:
                     if t >= self.rebooting_until:
-                        out.extend(self.outbox)
+                        out.extend((None, m) for m in self.outbox)
                     self.outbox = []
-            if t >= self.sched.next_due and t >= self.rebooting_until:
-                for msg_id in self.sched.pop_due(t):
-                    m = self._build(msg_id, t)
-                    if m is not None:
-                        out.append(m)
+                scheds = list(self.scheds.items())     # a reboot renews them
+            for link, sc in scheds:
+                if t >= sc.next_due and t >= self.rebooting_until:
+                    for msg_id in sc.pop_due(t):
+                        m = self._build(msg_id, t)
+                        if m is not None:
+                            out.append((link, m))
         if self.outbox:
-            out.extend(self.outbox)
+            out.extend((None, m) for m in self.outbox)
             self.outbox = []
         return out
 
@@ -436,16 +454,24 @@ class Autopilot:
         self.guided = None
 
     # ----------------------------------------------------------- messages
-    def handle(self, msg, now_s: float) -> list:
-        """Replies to one decoded message (the caller advanced to ``now_s`` first)."""
+    def handle(self, msg, now_s: float, link: int = 0) -> list[tuple[int | None, object]]:
+        """Replies to one decoded message from ``link`` (the caller advanced to
+        ``now_s`` first), as ``(link, message)``: answers go back on the link
+        the request came from, STATUSTEXT and parameter changes to every link."""
         if now_s < self.rebooting_until:
             return []
+        if link not in self.scheds:
+            self.add_link(link, now_s)
         kind = msg.get_type()
         self._src = (msg.get_srcSystem(), msg.get_srcComponent())
-        fn = _HANDLERS.get(kind)
-        out = fn(self, msg, now_s) if fn is not None else []
+        self._link = link
+        try:
+            fn = _HANDLERS.get(kind)
+            out = [(link, m) for m in fn(self, msg, now_s)] if fn is not None else []
+        finally:
+            self._link = 0
         if self.outbox:
-            out = out + self.outbox
+            out.extend((None, m) for m in self.outbox)
             self.outbox = []
         return out
 
@@ -538,9 +564,11 @@ class Autopilot:
             cfg = self.params.set(name, float(m.param_value))
         except ConfigError as err:
             self._text(M.MAV_SEVERITY_WARNING, f"Param {name}: {err.problem}"[:50])
-        else:
-            self._apply_config(cfg)
-        return [self._param_value(self.params.names.index(name))]
+            return [self._param_value(self.params.names.index(name))]
+        self._apply_config(cfg)
+        # A change is announced on every link, so every ground station sees it.
+        self.outbox.append(self._param_value(self.params.names.index(name)))
+        return []
 
     def _apply_config(self, cfg: MockConfig) -> None:
         self.cfg = cfg

@@ -76,6 +76,7 @@ class GroundStation:
 
     def send(self, msg) -> None:
         self.link.send(msg.pack(self.codec))
+        self.codec.seq = (self.codec.seq + 1) & 0xFF
 
     def command(self, command: int, *params: float) -> None:
         p = list(params) + [0.0] * (7 - len(params))

@@ -4,12 +4,15 @@ Theory of operation
 -------------------
 :class:`MockServer` owns one :class:`~sitl_mock.vehicle.MockVehicle`, a clock
 and any number of endpoints (pymavlink ``mavutil`` connection strings, from
-the mock's side). Its thread waits on all endpoints with ``select`` (at most
-``io_period_s`` of wall time), then, under one lock: reads every endpoint,
-feeds the bytes at the clock's current simulated time, advances the vehicle
-to that time and writes the frames produced to every endpoint (like
-ArduPilot SITL, telemetry goes to all links). The link fault layers sit
-between the bytes and the vehicle, one per direction.
+the mock's side). Endpoint ``i`` is the vehicle's link ``i``: like an
+ArduPilot channel it has its own stream rates and sequence numbers, gets
+the answers to its own requests, and shares HEARTBEAT, STATUSTEXT and
+parameter changes with the others. The thread waits on all endpoints with
+``select`` (at most ``io_period_s`` of wall time), then, under one lock:
+reads every endpoint, feeds the bytes at the clock's current simulated
+time, advances the vehicle to that time and writes each link's frames to
+its endpoint. Fault layers sit between the bytes and the vehicle, one per
+link and direction.
 
 Clocks: :class:`RealClock` (simulated = wall x speed-up; all timeouts and
 rates are in simulated time) and :class:`LockstepClock` (time moves only in
@@ -190,9 +193,11 @@ class MockServer:
         self.io_period_s = io_period_s
         self.vehicle = MockVehicle(self.cfg, now_s=0.0, unix_epoch_s=time.time(),
                                    signing_key=signing_key)
-        self.up_faults = LinkFaults(self.cfg.faults, stream=1)
-        self.down_faults = LinkFaults(self.cfg.faults, stream=2)
         self.endpoint_urls = list(endpoints)
+        # Per endpoint (link): uplink and downlink fault layers, own seeds.
+        self.link_faults = [(LinkFaults(self.cfg.faults, stream=2 * i + 1),
+                             LinkFaults(self.cfg.faults, stream=2 * i + 2))
+                            for i in range(len(self.endpoint_urls))]
         self.endpoints: list[Endpoint] = []
         self.lock = threading.RLock()
         self._stop = threading.Event()
@@ -206,8 +211,9 @@ class MockServer:
         if self._thread is not None:
             raise RuntimeError("server already started")
         try:
-            for url in self.endpoint_urls:
+            for i, url in enumerate(self.endpoint_urls):
                 self.endpoints.append(open_endpoint(url))
+                self.vehicle.add_link(i)
         except BaseException:
             self._close_endpoints()
             raise
@@ -241,6 +247,15 @@ class MockServer:
         self.stop()
 
     # ---------------------------------------------------------------- API
+    @property
+    def up_faults(self) -> LinkFaults:
+        """The first endpoint's uplink fault layer (``cut()``, ``restore()``, ``stats``)."""
+        return self.link_faults[0][0]
+
+    @property
+    def down_faults(self) -> LinkFaults:
+        return self.link_faults[0][1]
+
     @property
     def addresses(self) -> list[tuple]:
         return [ep.address for ep in self.endpoints]
@@ -287,24 +302,26 @@ class MockServer:
     def _cycle(self) -> None:
         now = self.clock.now()
         v = self.vehicle
-        up, down = self.up_faults, self.down_faults
-        for ep in self.endpoints:
+        for link, ep in enumerate(self.endpoints):
+            up = self.link_faults[link][0]
             for chunk in ep.read():
                 self.bytes_in += len(chunk)
                 if up.passthrough:
-                    v.feed(chunk, now)
+                    v.feed(chunk, now, link)
                 else:
                     up.push(chunk, now)
-        if not up.passthrough:
-            for chunk in up.pop(now):
-                v.feed(chunk, now)
-        frames = v.advance_frames(now)
-        if not down.passthrough:
-            for fr in frames:
-                down.push(fr, now)
-            frames = down.pop(now)
-        if frames:
-            data = b"".join(frames)
-            self.bytes_out += len(data)
-            for ep in self.endpoints:
-                ep.write(data)
+            if not up.passthrough:
+                for chunk in up.pop(now):
+                    v.feed(chunk, now, link)
+        for link, frames in v.advance_links(now).items():
+            if link >= len(self.endpoints):
+                continue
+            down = self.link_faults[link][1]
+            if not down.passthrough:
+                for fr in frames:
+                    down.push(fr, now)
+                frames = down.pop(now)
+            if frames:
+                data = b"".join(frames)
+                self.bytes_out += len(data)
+                self.endpoints[link].write(data)

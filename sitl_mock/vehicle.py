@@ -55,7 +55,7 @@ class MockVehicle:
                  unix_epoch_s: float = 1.7672256e9, signing_key: bytes | None = None) -> None:
         self.cfg = cfg if cfg is not None else load_config()
         self.autopilot = Autopilot(self.cfg, now_s, unix_epoch_s)
-        self.codec = new_codec(self.cfg.autopilot.sysid, self.cfg.autopilot.compid)
+        self.codecs: dict[int, mavlink.MAVLink] = {}
         self._pending: list = []
         self.rx_msgs = 0
         self.rx_bad = 0
@@ -65,61 +65,97 @@ class MockVehicle:
         self.now_s = now_s
         self.unix_epoch_s = unix_epoch_s
         self.signing = signing_key is not None
-        if signing_key is not None:
-            if len(signing_key) != 32:
-                raise ValueError(f"a MAVLink signing key is 32 bytes, got {len(signing_key)}")
-            sg = self.codec.signing
-            sg.secret_key = bytes(signing_key)
+        if signing_key is not None and len(signing_key) != 32:
+            raise ValueError(f"a MAVLink signing key is 32 bytes, got {len(signing_key)}")
+        self.signing_key = signing_key
+        self.add_link(0)
+
+    @property
+    def codec(self) -> mavlink.MAVLink:
+        """Link 0's encoder/decoder."""
+        return self.codecs[0]
+
+    @property
+    def links(self) -> list[int]:
+        return list(self.codecs)
+
+    def add_link(self, link: int) -> None:
+        """Another link (endpoint): its own parser, sequence numbers and streams."""
+        if link in self.codecs:
+            return
+        codec = new_codec(self.cfg.autopilot.sysid, self.cfg.autopilot.compid)
+        if self.signing_key is not None:
+            sg = codec.signing
+            sg.secret_key = bytes(self.signing_key)
             sg.sign_outgoing = True
+            sg.link_id = link & 0xFF
             sg.allow_unsigned_callback = self._allow_unsigned
-            sg.timestamp = signing_timestamp(unix_epoch_s + now_s)
+            sg.timestamp = signing_timestamp(self.unix_epoch_s + self.now_s)
+        self.codecs[link] = codec
+        self.autopilot.add_link(link, self.now_s)
 
     def _allow_unsigned(self, _mav, msg_id: int) -> bool:
         if msg_id == mavlink.MAVLINK_MSG_ID_RADIO_STATUS:
             return True
         return self.cfg.autopilot.profile == "px4" and msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT
 
-    def feed(self, data: bytes, now_s: float) -> None:
-        """Received bytes (any chunking) at simulated time ``now_s``."""
+    def feed(self, data: bytes, now_s: float, link: int = 0) -> None:
+        """Received bytes (any chunking) on ``link`` at simulated time ``now_s``."""
         self._pending.extend(self.autopilot.advance(now_s))
         self.now_s = max(self.now_s, now_s)
-        msgs = self.codec.parse_buffer(data) or []
+        if link not in self.codecs:
+            self.add_link(link)
+        codec = self.codecs[link]
+        msgs = codec.parse_buffer(data) or []
         for m in msgs:
             if m.get_type() == "BAD_DATA":
                 self.rx_bad += 1
                 continue
             self.rx_msgs += 1
             try:
-                self._pending.extend(self.autopilot.handle(m, now_s))
+                self._pending.extend(self.autopilot.handle(m, now_s, link))
             except Exception as err:  # noqa: BLE001 - a peer's odd message must not stop the vehicle
                 self.handler_errors += 1
                 self.last_handler_error = err
         # parse errors that never produce a message (CRC) are counted by pymavlink
-        self.rx_bad_crc = self.codec.total_receive_errors
+        self.rx_bad_crc = sum(c.total_receive_errors for c in self.codecs.values())
 
     def advance(self, now_s: float) -> bytes:
         """Step to ``now_s``; the frames produced since the last call, concatenated."""
         return b"".join(self.advance_frames(now_s))
 
     def advance_frames(self, now_s: float) -> list[bytes]:
-        """Like :meth:`advance`, one ``bytes`` per MAVLink frame (for the fault layer)."""
+        """Like :meth:`advance`, one ``bytes`` per MAVLink frame (for the fault layer).
+
+        Single-link use: the frames of link 0. With several links use
+        :meth:`advance_links`.
+        """
+        return self.advance_links(now_s).get(0, [])
+
+    def advance_links(self, now_s: float) -> dict[int, list[bytes]]:
+        """Step to ``now_s``; the frames produced since the last call, per link."""
         msgs = self._pending
         self._pending = []
         msgs.extend(self.autopilot.advance(now_s))
         self.now_s = max(self.now_s, now_s)
-        codec = self.codec
         if self.signing:
             ts = signing_timestamp(self.unix_epoch_s + now_s)
-            if ts > codec.signing.timestamp:
-                codec.signing.timestamp = ts
-        out = []
-        for m in msgs:
-            try:
-                out.append(m.pack(codec))
-            except (struct.error, ValueError, TypeError) as err:   # a field out of range: our bug
-                self.handler_errors += 1
-                self.last_handler_error = err
-        self.tx_msgs += len(out)
+            for codec in self.codecs.values():
+                if ts > codec.signing.timestamp:
+                    codec.signing.timestamp = ts
+        out: dict[int, list[bytes]] = {link: [] for link in self.codecs}
+        codecs = self.codecs
+        for link, m in msgs:
+            for lk in (codecs if link is None else (link,)):
+                codec = codecs[lk]
+                try:
+                    out[lk].append(m.pack(codec))
+                except (struct.error, ValueError, TypeError) as err:   # a field out of range: our bug
+                    self.handler_errors += 1
+                    self.last_handler_error = err
+                    break
+                codec.seq = (codec.seq + 1) & 0xFF     # pack() leaves it to send(); we do it
+        self.tx_msgs += sum(len(v) for v in out.values())
         return out
 
     def status(self) -> Status:

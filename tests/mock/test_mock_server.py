@@ -247,3 +247,41 @@ def test_faults_over_a_socket_lockstep_server(udp_client):
             drain()
         assert not [m for m in got if m.get_type() == "HEARTBEAT"]   # 1 s into the 2 s gap
     assert srv.error is None
+
+
+def test_each_link_has_its_own_streams_and_answers(udp_client):
+    """Like ArduPilot's channels: a GCS asking 4 Hz does not slow the companion's 50 Hz."""
+    comp, gcs = new_codec(1, 191), new_codec(255, 190)
+    with MockServer(["udpin:127.0.0.1:0", "udpin:127.0.0.1:0"], fast_config(origin_delay_s=0.5),
+                    lockstep=True) as srv:
+        a, b = udp_client(), udp_client()
+        for s in (a, b):
+            s.setblocking(False)
+        pa, pb = ("127.0.0.1", srv.addresses[0][1]), ("127.0.0.1", srv.addresses[1][1])
+        a.sendto(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                                M.MAVLINK_MSG_ID_ATTITUDE, 20000, 0, 0, 0, 0, 0).pack(comp), pa)
+        b.sendto(M.MAVLink_request_data_stream_message(1, 1, M.MAV_DATA_STREAM_EXTRA1, 4, 1).pack(gcs), pb)
+        b.sendto(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                                                1, 0, 0, 0, 0, 0, 0).pack(gcs), pb)
+        got = {"a": [], "b": []}
+        ca, cb = new_codec(1, 191), new_codec(255, 190)
+        for _ in range(100):
+            srv.step(0.02)
+            for key, sock, codec in (("a", a, ca), ("b", b, cb)):
+                while True:
+                    try:
+                        got[key].extend(codec.parse_buffer(sock.recv(65535)) or [])
+                    except BlockingIOError:
+                        break
+        kinds = {k: [m.get_type() for m in v] for k, v in got.items()}
+        assert kinds["a"].count("ATTITUDE") == pytest.approx(100, abs=2)
+        assert kinds["b"].count("ATTITUDE") == pytest.approx(8, abs=1)
+        acks_a = [m.command for m in got["a"] if m.get_type() == "COMMAND_ACK"]
+        acks_b = [m.command for m in got["b"] if m.get_type() == "COMMAND_ACK"]
+        assert acks_a == [M.MAV_CMD_SET_MESSAGE_INTERVAL] and acks_b == [M.MAV_CMD_COMPONENT_ARM_DISARM]
+        for k in ("a", "b"):                        # both see the heartbeat and the PreArm text
+            assert "HEARTBEAT" in kinds[k]
+            assert any(m.get_type() == "STATUSTEXT" and m.text.startswith("PreArm") for m in got[k])
+        seq_a = [m.get_seq() for m in got["a"]][:50]
+        assert seq_a == [i % 256 for i in range(seq_a[0], seq_a[0] + len(seq_a))]   # own sequence
+    assert srv.error is None
