@@ -524,11 +524,13 @@ class Autopilot:
                 self.guided = target         # PX4 keeps the latest for OFFBOARD entry
                 self.last_sp_s = t
             return []                        # ArduPilot: ignored outside GUIDED
-        if not self.armed or (tr.landed and self.phase not in ("flying",)) or \
-                self.phase == "takeoff_spool":
-            return []                        # on the ground: ignored until a take-off
         if target is None:
             return []
+        if self.armed and tr.landed and not self._is_ap and self.phase == "":
+            self.phase = "flying"            # PX4 OFFBOARD takes off on its setpoints
+        if not self.armed or (tr.landed and self.phase not in ("flying",)) or \
+                self.phase == "takeoff_spool":
+            return []                        # ArduPilot on the ground: ignored until a take-off
         if self.phase == "takeoff":
             self.phase = "flying"            # a new target ends the take-off (ArduPilot)
         self.guided = target

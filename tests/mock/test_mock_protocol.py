@@ -432,3 +432,13 @@ def test_rc_override_moves_rcin_passthrough_outputs(make_gcs):
     got = gcs.run(3.5)                                               # RC_OVERRIDE_TIME lapses
     sor = [m for m in got if m.get_type() == "SERVO_OUTPUT_RAW"][-1]
     assert (sor.servo10_raw, sor.servo11_raw, sor.servo12_raw) == (1500, 1500, 1700)
+
+
+def test_ardupilot_guided_setpoints_ignored_on_the_ground(make_gcs):
+    gcs = make_gcs()
+    ap = gcs.link.autopilot
+    gcs.run(2.2)
+    gcs.send(M.MAVLink_set_mode_message(1, 1, 4))
+    gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    _stream(gcs, setpoint(vel=(0.0, 0.0, -1.0)), 3.0)
+    assert ap.armed and ap.truth().landed and ap.truth().pos_ned[2] == 0.0

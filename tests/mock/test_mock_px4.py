@@ -122,3 +122,17 @@ def test_px4_arming_refused_before_ready(make_gcs):
     got = gcs.run(0.1)
     assert acks(got, M.MAV_CMD_COMPONENT_ARM_DISARM) == [M.MAV_RESULT_TEMPORARILY_REJECTED]
     assert texts(got)
+
+
+def test_px4_offboard_takes_off_from_the_ground_on_setpoints(make_gcs):
+    gcs = make_gcs(fast_config("px4"))
+    ap = gcs.link.autopilot
+    gcs.run(2.2)
+    up = setpoint(vel=(0.0, 0.0, -1.0))
+    gcs.run(1.2, 0.05, each=lambda t: gcs.send(up))
+    gcs.command(M.MAV_CMD_DO_SET_MODE, 1, 6, 0)
+    gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    got = gcs.run(0.1, 0.05, each=lambda t: gcs.send(up))
+    assert acks(got) == [M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_ACCEPTED]
+    gcs.run(4.0, 0.05, each=lambda t: gcs.send(up))
+    assert ap.mode == "OFFBOARD" and -ap.truth().pos_ned[2] > 2.0
