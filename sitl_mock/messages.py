@@ -155,6 +155,20 @@ def vfr_hud(ap: "Autopilot", t: float):
                                      int(round(tr.thrust_ratio * 100)), -tr.pos_ned[2], -tr.vel_ned[2])
 
 
+def ekf_status(ap: "Autopilot", t: float):
+    """ArduPilot's EKF_STATUS_REPORT: attitude from boot, position once the origin is set."""
+    if not ap._is_ap:
+        return None
+    flags = M.EKF_ATTITUDE | M.EKF_VELOCITY_HORIZ | M.EKF_VELOCITY_VERT | M.EKF_POS_VERT_ABS
+    var = 0.05
+    if ap.origin and ap.estimate_fault is None:
+        flags |= (M.EKF_POS_HORIZ_REL | M.EKF_POS_HORIZ_ABS | M.EKF_PRED_POS_HORIZ_REL
+                  | M.EKF_PRED_POS_HORIZ_ABS)
+    else:
+        var = 1.5                       # position variance ratio > 1: not usable
+    return M.MAVLink_ekf_status_report_message(flags, 0.05, var, 0.05, 0.05, 0.0, 0.0)
+
+
 def autopilot_version(ap: "Autopilot"):
     caps = (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
             | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
@@ -164,6 +178,7 @@ def autopilot_version(ap: "Autopilot"):
 
 
 BUILDERS = {
+    M.MAVLINK_MSG_ID_EKF_STATUS_REPORT: ekf_status,
     M.MAVLINK_MSG_ID_HEARTBEAT: heartbeat,
     M.MAVLINK_MSG_ID_SYS_STATUS: sys_status,
     M.MAVLINK_MSG_ID_SYSTEM_TIME: system_time,

@@ -149,3 +149,14 @@ def test_failing_position_estimate(kind):
         assert len({m.time_boot_ms for m in after}) == 1
     else:
         assert all(math.isnan(m.x) and math.isnan(m.vx) for m in after)
+
+
+def test_ekf_status_reports_the_position_estimate():
+    cfg = with_changes(fast_config(), "faults", estimate_fail_at_s=4.0, estimate_fail="nan")
+    gcs = GroundStation(Lockstep(cfg))
+    gcs.set_interval(M.MAVLINK_MSG_ID_EKF_STATUS_REPORT, 5)
+    got = [m for m in gcs.run(6.0) if m.get_type() == "EKF_STATUS_REPORT"]
+    ok = M.EKF_POS_HORIZ_ABS
+    assert not [m for m in got if m._t < 0.9 and m.flags & ok]            # before the origin
+    assert all(m.flags & ok for m in got if 1.1 < m._t < 3.9)
+    assert not [m for m in got if m._t > 4.1 and m.flags & ok]            # failed estimate
