@@ -64,7 +64,7 @@ def sys_status(ap: "Autopilot", t: float):
                | S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | S.MAV_SYS_STATUS_SENSOR_BATTERY
                | S.MAV_SYS_STATUS_PREARM_CHECK)
     health = sensors
-    if not ap.origin:
+    if not ap.origin or ap.estimate_fault is not None:
         health &= ~(S.MAV_SYS_STATUS_SENSOR_GPS | S.MAV_SYS_STATUS_AHRS)
     if not ap.prearm_ok:
         health &= ~S.MAV_SYS_STATUS_PREARM_CHECK
