@@ -123,13 +123,18 @@ def coeffs(p: DynamicsParams) -> Coeffs:
                   p.thrust_to_weight * p.gravity)
 
 
-def f(t: float, x: list[float], u: tuple, c: Coeffs) -> list[float]:
-    """Plant derivative.
+def f(t: float, x: list[float], u: tuple, c: Coeffs | DynamicsParams) -> list[float]:
+    """Plant derivative ``x' = f(t, x, u, params)``.
+
+    ``c`` is :class:`Coeffs` (precomputed, the hot path) or the
+    :class:`DynamicsParams` themselves.
 
     ``u = (roll_c, pitch_c, yaw_rate_c, thrust_c, wind_n, wind_e, wind_d,
     react_n, react_e, react_d)``: attitude/thrust commands, wind velocity
     (m/s NED) and the arm's reaction acceleration on the body (m/s^2 NED).
     """
+    if c.__class__ is not Coeffs:
+        c = coeffs(c)
     roll, pitch, yaw, thrust = x[6], x[7], x[10], x[12]
     cr, sr = math.cos(roll), math.sin(roll)
     cp, sp = math.cos(pitch), math.sin(pitch)

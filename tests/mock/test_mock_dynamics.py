@@ -127,3 +127,11 @@ def test_wind_pushes_a_hovering_vehicle_only_transiently():
     tr = v.truth()
     assert abs(tr.pos_ned[0]) < 0.2 and abs(tr.pos_ned[2] + 5.0) < 0.1
     assert tr.pitch > 0.0            # leaning into the wind from the north: nose up
+
+
+def test_f_takes_params_or_coeffs():
+    x = [0.0] * 14
+    x[THRUST] = 12.0
+    u = (0.1, -0.05, 0.2, 11.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    from sitl_mock.dynamics import f
+    assert f(0.0, x, u, P) == f(0.0, x, u, coeffs(P))
