@@ -125,7 +125,14 @@ def _airborne(cfg, alt: float):
     gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt)
     gcs.set_interval(M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 50)
     gcs.set_interval(M.MAVLINK_MSG_ID_ATTITUDE, 50)
-    gcs.run(15.0)
+    ap = gcs.link.autopilot
+    gcs.run(5.0)
+    for _ in range(240):                   # up to 2 min for high starts: settled hover
+        tr = ap.truth()
+        if abs(-tr.pos_ned[2] - alt) < 0.02 and max(abs(v) for v in tr.vel_ned) < 0.01:
+            break
+        gcs.run(0.5)
+    gcs.run(3.0)
     return gcs
 
 
