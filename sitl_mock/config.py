@@ -170,7 +170,7 @@ def with_changes(cfg: MockConfig, section: str, **changes) -> MockConfig:
 
 
 # MAVLink parameter name -> (section, field). Names are at most 16 characters.
-MAV_PARAMS: dict[str, tuple[str, str]] = {
+MAV_PARAMS: dict[str, tuple] = {
     "GUID_TIMEOUT": ("autopilot", "guid_timeout_s"),
     "COM_OF_LOSS_T": ("autopilot", "offboard_loss_s"),
     "ANGLE_MAX": ("dynamics", "tilt_max_deg"),        # ArduPilot uses centidegrees; see params_proto
@@ -196,6 +196,9 @@ MAV_PARAMS: dict[str, tuple[str, str]] = {
     "SIM_SRV_SLEW": ("servo", "slew_pwm_s"),
     "SIM_SRV_TAU": ("servo", "tau_s"),
     "SIM_GUST_STD": ("wind", "gust_std"),
+    "SIM_WIND_N": ("wind", "steady_ned", 0),          # (section, field, element) for tuples
+    "SIM_WIND_E": ("wind", "steady_ned", 1),
+    "SIM_WIND_D": ("wind", "steady_ned", 2),
 }
 
 # Every other number of these sections is a parameter too, under a generated
@@ -205,8 +208,8 @@ _NOT_LIVE = {("dynamics", "physics_rate_hz"), ("autopilot", "sysid"), ("autopilo
              ("wind", "seed"), ("noise", "seed"), ("servo", "update_hz")}
 
 
-def _generated_names() -> dict[str, tuple[str, str]]:
-    taken = set(MAV_PARAMS.values())
+def _generated_names() -> dict[str, tuple]:
+    taken = {v[:2] for v in MAV_PARAMS.values()}
     out = {}
     defaults = MockConfig()
     for sec in ("dynamics", "wind", "noise", "servo", "autopilot"):

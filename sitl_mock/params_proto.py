@@ -49,8 +49,11 @@ class ParamTable:
             return self.outputs[name]
         if name not in self.names:
             return None
-        section, field = MAV_PARAMS[name]
-        return float(getattr(getattr(self.cfg, section), field)) * MAV_SCALE.get(name, 1.0)
+        section, field, *elem = MAV_PARAMS[name]
+        value = getattr(getattr(self.cfg, section), field)
+        if elem:
+            value = value[elem[0]]
+        return float(value) * MAV_SCALE.get(name, 1.0)
 
     def param_type(self, name: str) -> int:
         return M.MAV_PARAM_TYPE_INT16 if name in self.outputs else M.MAV_PARAM_TYPE_REAL32
@@ -64,12 +67,17 @@ class ParamTable:
             return self.cfg
         if name not in self.names:
             raise ConfigError("PARAM_SET", name, "unknown parameter")
-        section, field = MAV_PARAMS[name]
+        section, field, *elem = MAV_PARAMS[name]
         sec = getattr(self.cfg, section)
         table = {f.name: getattr(sec, f.name) for f in dataclasses.fields(sec)}
-        old = table[field]
         new = value / MAV_SCALE.get(name, 1.0)
-        table[field] = int(new) if isinstance(old, int) and not isinstance(old, bool) else float(new)
+        if elem:
+            items = list(table[field])
+            items[elem[0]] = float(new)
+            table[field] = items
+        else:
+            old = table[field]
+            table[field] = int(new) if isinstance(old, int) and not isinstance(old, bool) else float(new)
         new_sec = build(type(sec), table, file="PARAM_SET", prefix=section)
         self.cfg = dataclasses.replace(self.cfg, **{section: new_sec})
         return self.cfg

@@ -24,6 +24,6 @@ def test_unknown_key_and_bound_are_errors(tmp_path):
 
 def test_mavlink_param_names_fit_and_exist():
     cfg = MockConfig()
-    for name, (section, field) in MAV_PARAMS.items():
+    for name, (section, field, *_elem) in MAV_PARAMS.items():
         assert len(name) <= 16
         assert hasattr(getattr(cfg, section), field), name

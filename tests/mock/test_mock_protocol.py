@@ -404,8 +404,10 @@ def test_every_live_tunable_is_a_parameter(lockstep_gcs):
     ap = gcs.link.autopilot
     gcs.send(M.MAVLink_param_set_message(1, 1, b"SIMN_POS_STD", 0.25, M.MAV_PARAM_TYPE_REAL32))
     gcs.send(M.MAVLink_param_set_message(1, 1, b"ANGLE_MAX", 2000.0, M.MAV_PARAM_TYPE_REAL32))
+    gcs.send(M.MAVLink_param_set_message(1, 1, b"SIM_WIND_E", 4.0, M.MAV_PARAM_TYPE_REAL32))
     gcs.run(0.1)
     assert ap.cfg.noise.pos_std == 0.25 and ap.sensors.p.pos_std == 0.25
+    assert ap.vehicle.wind.p.steady_ned == (0.0, 4.0, 0.0)
     assert ap.cfg.dynamics.tilt_max_deg == 20.0 and ap.vehicle.inner.tan_tilt == pytest.approx(math.tan(math.radians(20)))
 
 
