@@ -10,6 +10,7 @@ telemetry times. :func:`replay_dynamics` drives the pure dynamics directly
 
 from __future__ import annotations
 
+import bisect
 import csv
 import math
 from dataclasses import dataclass
@@ -28,6 +29,7 @@ class Recording:
     att: tuple[tuple[float, float], ...]                        # (t, yaw_rate)
     yaw0: float
     alt0: float
+    cmd_times: tuple[float, ...] = ()      # the cmd rows' times, for bisection
 
 
 def load_recording(path: str | Path) -> Recording:
@@ -46,18 +48,12 @@ def load_recording(path: str | Path) -> Recording:
                 if not att:
                     yaw0 = float(r["yaw"])
                 att.append((t, float(r["yaw_rate"])))
-    return Recording(tuple(cmd), tuple(pos), tuple(att), yaw0, alt0)
+    return Recording(tuple(cmd), tuple(pos), tuple(att), yaw0, alt0, tuple(c[0] for c in cmd))
 
 
-def command_at(rec: Recording, t: float, _cache: dict = {}) -> tuple[float, float, float, float]:
+def command_at(rec: Recording, t: float) -> tuple[float, float, float, float]:
     """The last command sent at or before ``t`` (zero before the first)."""
-    import bisect
-    key = id(rec)
-    times = _cache.get(key)
-    if times is None or len(times) != len(rec.cmd):
-        times = [c[0] for c in rec.cmd]
-        _cache[key] = times
-    i = bisect.bisect_right(times, t + 1e-9) - 1
+    i = bisect.bisect_right(rec.cmd_times, t + 1e-9) - 1
     if i < 0:
         return (0.0, 0.0, 0.0, 0.0)
     return rec.cmd[i][1:]
@@ -143,7 +139,6 @@ def _velocity_setpoint(vn: float, ve: float, vd: float, rate: float):
 
 
 def _interp(ts: list[float], vs: list[float], t: float) -> float:
-    import bisect
     i = bisect.bisect_left(ts, t)
     if i <= 0:
         return vs[0]
