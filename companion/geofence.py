@@ -1,0 +1,28 @@
+"""An axis-aligned box the vehicle and the end effector must stay inside (pure)."""
+
+from __future__ import annotations
+
+from companion.flight_config import GeofenceConfig
+
+Vec3 = tuple[float, float, float]
+
+
+def outside(point_enu: Vec3, fence: GeofenceConfig) -> str:
+    """'' if inside (or the fence is off), else which bound is crossed."""
+    if not fence.enabled:
+        return ""
+    for axis, (v, lo, hi) in zip("xyz", zip(point_enu, fence.min_enu_m, fence.max_enu_m)):
+        if v < lo:
+            return f"{axis}={v:.2f} m below the fence's {lo:.2f} m"
+        if v > hi:
+            return f"{axis}={v:.2f} m above the fence's {hi:.2f} m"
+    return ""
+
+
+def first_exit(path, fence: GeofenceConfig) -> tuple[float, str] | None:
+    """(time, reason) of the first sample ``(t, point)`` outside the fence, or None."""
+    for t, point in path:
+        why = outside(point, fence)
+        if why:
+            return t, why
+    return None
