@@ -1,0 +1,88 @@
+"""Flight logs: the .tlog of all MAVLink traffic and a CSV of every cycle.
+
+``.tlog`` is the format of MAVProxy and QGroundControl, read by pymavlink's
+``mavlogdump.py``, MAVExplorer and UAV Log Viewer: for every frame, an
+8-byte big-endian timestamp in microseconds since the Unix epoch, then the
+raw frame. Both directions go in, in the order they happened.
+
+Flush policy: both files are buffered and flushed when a write finds the
+last flush more than ``flush_interval_s`` (1 s, clock time) old, and on
+close. A crash or SIGKILL loses at most the last second; every earlier
+record is complete (records are written whole, a torn last record is
+skipped by mavlogdump's robust parser and by CSV readers).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import struct
+from pathlib import Path
+
+CSV_FIELDS = ("t_s", "phase", "hd_x", "hd_y", "hd_z", "h_x", "h_y", "h_z",
+              "e_x", "e_y", "e_z", "u_l", "u_m", "u_n", "omega", "dq1", "dq2", "dq3",
+              "q1", "q2", "q3", "saturated", "period_ms", "reason")
+
+
+class TlogWriter:
+    def __init__(self, path: str | Path, flush_interval_s: float = 1.0) -> None:
+        self.path = Path(path)
+        self._fh = self.path.open("wb")
+        self.flush_interval_s = flush_interval_s
+        self._last_flush_unix = None
+        self.frames = 0
+
+    def write(self, unix_time_s: float, frame: bytes) -> None:
+        if self._fh is None:
+            return
+        usec = int(unix_time_s * 1e6)
+        self._fh.write(struct.pack(">Q", usec) + bytes(frame))
+        self.frames += 1
+        if self._last_flush_unix is None:
+            self._last_flush_unix = unix_time_s
+        elif unix_time_s - self._last_flush_unix >= self.flush_interval_s:
+            self._fh.flush()
+            self._last_flush_unix = unix_time_s
+
+    def close(self) -> None:
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+
+
+def _fmt(x) -> str:
+    if isinstance(x, float):
+        return "nan" if math.isnan(x) else f"{x:.6g}"
+    return str(x)
+
+
+class CycleCsv:
+    """One row per control cycle (:data:`CSV_FIELDS`)."""
+
+    def __init__(self, path: str | Path, flush_interval_s: float = 1.0) -> None:
+        self.path = Path(path)
+        self._fh = self.path.open("w", newline="")
+        self._w = csv.writer(self._fh)
+        self._w.writerow(CSV_FIELDS)
+        self.flush_interval_s = flush_interval_s
+        self._last_flush = None
+        self.rows = 0
+
+    def row(self, t_s: float, phase: str, h_d, h, e, v, q_arm, saturated: bool,
+            period_s: float, reason: str) -> None:
+        if self._fh is None:
+            return
+        self._w.writerow([_fmt(t_s), phase, *map(_fmt, h_d), *map(_fmt, h), *map(_fmt, e),
+                          *map(_fmt, v), *map(_fmt, q_arm), int(bool(saturated)),
+                          _fmt(period_s * 1e3), reason])
+        self.rows += 1
+        if self._last_flush is None:
+            self._last_flush = t_s
+        elif t_s - self._last_flush >= self.flush_interval_s:
+            self._fh.flush()
+            self._last_flush = t_s
+
+    def close(self) -> None:
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None

@@ -1,0 +1,50 @@
+import math
+
+from companion.bridge import Attitude, LocalPosition
+from companion.estimator import Estimator
+
+
+def pos(t, x=1.0):
+    return LocalPosition(t, int(t * 1000), (x, 2.0, 3.0), (0.0, 0.0, 0.0))
+
+
+def att(t, yaw=0.3):
+    return Attitude(t, int(t * 1000), 0.0, 0.0, yaw, 0.0)
+
+
+def test_fresh_state():
+    e = Estimator(0.5)
+    e.update(pos(1.0)); e.update(att(1.1))
+    est = e.estimate(1.2)
+    assert est.state is not None and est.state.pos_enu == (1.0, 2.0, 3.0)
+    assert est.state.yaw_enu == 0.3 and est.state.t_s == 1.0
+
+
+def test_missing_and_stale():
+    e = Estimator(0.5)
+    assert e.estimate(0.0).reason == "no position"
+    e.update(pos(1.0))
+    assert e.estimate(1.0).reason == "no attitude"
+    e.update(att(1.0))
+    est = e.estimate(1.6)
+    assert est.state is None and est.reason.startswith("stale telemetry")
+
+
+def test_non_finite_is_never_used():
+    e = Estimator(0.5)
+    e.update(pos(1.0)); e.update(att(1.0))
+    e.update(pos(1.02, x=math.nan))
+    est = e.estimate(1.03)
+    assert est.state is None and "non-finite LOCAL_POSITION_NED" in est.reason
+    assert e.rejected == 1
+    e.update(pos(1.04)); e.update(att(1.04, yaw=math.inf))
+    assert e.estimate(1.05).state is None
+    e.update(att(1.06))
+    assert e.estimate(1.07).state is not None
+
+
+def test_reset_forgets():
+    e = Estimator(0.5)
+    e.update(pos(1.0)); e.update(att(1.0))
+    e.reset()
+    assert e.estimate(1.0).state is None
