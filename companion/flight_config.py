@@ -158,3 +158,24 @@ class MissionConfig:
                               "against the un-shifted trajectory")
     shift_to_start: bool = param(False, doc="translate the trajectory to start at the end effector "
                                              "(always on for amm serve)")
+
+
+@dataclass(frozen=True)
+class FlightConfig:
+    """All the companion's sections; each may be absent from a file."""
+    link: LinkConfig = param(LinkConfig())
+    rate: RateConfig = param(RateConfig())
+    profile: ProfileConfig = param(ProfileConfig())
+    failsafe: FailsafeConfig = param(FailsafeConfig())
+    geofence: GeofenceConfig = param(GeofenceConfig())
+    servos: ServoConfig = param(ServoConfig())
+    mission: MissionConfig = param(MissionConfig())
+
+
+FLIGHT_SECTIONS = tuple(FlightConfig.__dataclass_fields__)
+
+
+def build_flight(table: dict, file: str) -> FlightConfig:
+    """The companion sections of a parsed TOML file (other sections ignored here)."""
+    from companion.params import build
+    return build(FlightConfig, {k: v for k, v in table.items() if k in FLIGHT_SECTIONS}, file=file)

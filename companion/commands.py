@@ -1,0 +1,71 @@
+"""Commands that need an answer: sent, resent until acknowledged, bounded.
+
+MAVLink's COMMAND_ACK names only the command id, so one command of each id
+is tracked at a time; fire-and-forget commands (servo outputs, whose acks
+only feed counters) do not go through here. No I/O: the tracker returns
+the messages to send and is told about the acks.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass
+class Pending:
+    command: int
+    msg: object
+    first_t: float
+    last_t: float
+    attempts: int
+    result: int | None = None    # MAV_RESULT of the last ack
+    tag: object = None           # what was asked (a new tag replaces the command)
+
+
+class CommandTracker:
+    def __init__(self, retry_s: float, max_attempts: int = 5) -> None:
+        self.retry_s = retry_s
+        self.max_attempts = max_attempts
+        self.pending: dict[int, Pending] = {}
+        self.acks_unmatched = 0
+
+    def want(self, now: float, command: int, make_msg, tag: object = None) -> object | None:
+        """The message to send now for ``command`` (first try or a due retry), else None.
+
+        ``make_msg`` builds the message; it is called only when one goes out.
+        A command that was refused or ran out of attempts stays as it is
+        until :meth:`forget` (the caller decides whether to try again).
+        """
+        p = self.pending.get(command)
+        if p is None or p.tag != tag:
+            msg = make_msg()
+            self.pending[command] = Pending(command, msg, now, now, 1, tag=tag)
+            return msg
+        if p.result is not None or p.attempts >= self.max_attempts:
+            return None
+        if now - p.last_t >= self.retry_s:
+            p.last_t, p.attempts = now, p.attempts + 1
+            return p.msg
+        return None
+
+    def on_ack(self, command: int, result: int) -> None:
+        p = self.pending.get(command)
+        if p is None:
+            self.acks_unmatched += 1
+            return
+        if result == 5:          # MAV_RESULT_IN_PROGRESS: keep waiting
+            return
+        p.result = result
+
+    def result(self, command: int) -> int | None:
+        p = self.pending.get(command)
+        return None if p is None else p.result
+
+    def exhausted(self, command: int, now: float) -> bool:
+        """All attempts made and the last one unanswered for a retry period."""
+        p = self.pending.get(command)
+        return (p is not None and p.result is None and p.attempts >= self.max_attempts
+                and now - p.last_t >= self.retry_s)
+
+    def forget(self, command: int) -> None:
+        self.pending.pop(command, None)
