@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from companion.flight_config import (FailsafeConfig, GeofenceConfig, LinkConfig, MissionConfig,
+                                     ProfileConfig, RateConfig, ServoConfig)
 from companion.kinematics import ArmGeometry
 from companion.params import ConfigError, Invalid, build, param
 from companion.tomlfile import read_toml, resolve
@@ -187,6 +189,14 @@ class Config:
     gains: GainsConfig = param(GainsConfig())
     trajectory: TrajectoryConfig = param(TrajectoryConfig())
     simulation: SimulationConfig = param(SimulationConfig())
+    # --- the companion process's sections (companion/flight_config.py) ---
+    link: LinkConfig = param(LinkConfig())
+    rate: RateConfig = param(RateConfig())
+    profile: ProfileConfig = param(ProfileConfig())
+    failsafe: FailsafeConfig = param(FailsafeConfig())
+    geofence: GeofenceConfig = param(GeofenceConfig())
+    servos: ServoConfig = param(ServoConfig())
+    mission: MissionConfig = param(MissionConfig())
     source: str = field(default="<defaults>", compare=False, metadata={"internal": True})
 
 

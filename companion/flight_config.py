@@ -4,8 +4,9 @@ Sections: ``link``, ``rate``, ``profile``, ``failsafe``, ``geofence``,
 ``servos`` and ``mission``. Each is a frozen dataclass of declared
 parameters (see :mod:`companion.params`); every field has a default, so a
 file that does not mention a section still loads. The kinematic sections
-(``arm``, ``gains``, ``limits``, ``trajectory``) belong to
-:mod:`companion.config`.
+(``arm``, ``gains``, ``limits``, ``trajectory``) and the top-level
+``Config`` that holds all of them are in :mod:`companion.config`. Lead
+compensation is the core's ``gains.t_lead_s``.
 """
 
 from __future__ import annotations
@@ -113,9 +114,10 @@ class JointCalibration:
 
 
 def _default_joints() -> tuple[JointCalibration, ...]:
-    return (JointCalibration(channel=9, min_rad=-3.0, max_rad=3.0),
-            JointCalibration(channel=10, min_rad=-1.5, max_rad=1.5),
-            JointCalibration(channel=11, min_rad=-2.5, max_rad=2.5))
+    # Limits as the default arm's joint limits (config [arm]).
+    return (JointCalibration(channel=9, min_rad=-1.57, max_rad=1.57),
+            JointCalibration(channel=10, min_rad=-1.57, max_rad=0.5),
+            JointCalibration(channel=11, min_rad=0.0, max_rad=2.5))
 
 
 @dataclass(frozen=True)
@@ -140,7 +142,7 @@ class ServoConfig:
 class MissionConfig:
     takeoff_alt_m: float = param(2.5, unit="m", gt=0.3, max=100.0)
     takeoff_tolerance_m: float = param(0.15, unit="m", gt=0.0)
-    arm_posture_rad: tuple[float, ...] = param((0.0, -0.5, 0.8), unit="rad", length=3,
+    arm_posture_rad: tuple[float, ...] = param((0.0, -0.5, 1.2), unit="rad", length=3,
                                                doc="initial joint angles q1, q2, q3")
     duration_s: float = param(0.0, unit="s", min=0.0,
                               doc="tracking time; 0 = the trajectory's own duration")
@@ -152,30 +154,5 @@ class MissionConfig:
                                     doc="end-effector distance to the start that ends go-to-start")
     goto_speed_mps: float = param(1.0, unit="m/s", gt=0.0, max=10.0)
     goto_gain: float = param(1.0, unit="1/s", gt=0.0, max=10.0)
-    lead_s: float = param(0.0, unit="s", min=0.0, max=2.0,
-                          doc="lead compensation: the controller tracks the trajectory this far "
-                              "ahead to cancel the autopilot's velocity lag; errors are scored "
-                              "against the un-shifted trajectory")
     shift_to_start: bool = param(False, doc="translate the trajectory to start at the end effector "
                                              "(always on for amm serve)")
-
-
-@dataclass(frozen=True)
-class FlightConfig:
-    """All the companion's sections; each may be absent from a file."""
-    link: LinkConfig = param(LinkConfig())
-    rate: RateConfig = param(RateConfig())
-    profile: ProfileConfig = param(ProfileConfig())
-    failsafe: FailsafeConfig = param(FailsafeConfig())
-    geofence: GeofenceConfig = param(GeofenceConfig())
-    servos: ServoConfig = param(ServoConfig())
-    mission: MissionConfig = param(MissionConfig())
-
-
-FLIGHT_SECTIONS = tuple(FlightConfig.__dataclass_fields__)
-
-
-def build_flight(table: dict, file: str) -> FlightConfig:
-    """The companion sections of a parsed TOML file (other sections ignored here)."""
-    from companion.params import build
-    return build(FlightConfig, {k: v for k, v in table.items() if k in FLIGHT_SECTIONS}, file=file)

@@ -41,7 +41,8 @@ from companion import bridge, geofence, servo
 from companion.bridge import Encoder, Setpoint
 from companion.commands import CommandTracker
 from companion.estimator import Estimator, VehicleState
-from companion.flight_config import FlightConfig
+from companion.config import Config
+from companion.control import reference
 from companion.mission import FLYING, MISSION, Event, Phase, Profile, next_phase, profile_for
 from companion.rate import percentile
 from companion.vehicle import VehicleView
@@ -95,10 +96,11 @@ class Tally:
     servo_mismatch_reports: int = 0
     notes: list = field(default_factory=list)          # (t, text) for the log / stderr
     timeout_param: dict = field(default_factory=dict)  # name, found, set
+    track: deque = field(default_factory=lambda: deque(maxlen=1 << 17))  # (t, h_d, h, q, e)
 
 
 class Runner:
-    def __init__(self, cfg: FlightConfig, core: Core, link, clock, *, table=MISSION,
+    def __init__(self, cfg: Config, core: Core, link, clock, *, table=MISSION,
                  logs=None, on_note: Callable | None = None, shift_trajectory: bool | None = None):
         self.cfg = cfg
         self.core = core
@@ -134,6 +136,11 @@ class Runner:
                       "param_t": -math.inf, "param_tries": 0}
 
     # --- public ---------------------------------------------------------------
+
+    def clock_speedup_hint(self) -> float:
+        """Clock seconds per wall second (progress printing is paced in wall time)."""
+        s = getattr(self.clock, "speedup", 1.0)
+        return s if math.isfinite(s) else 1.0
 
     @property
     def finished(self) -> bool:
@@ -416,9 +423,10 @@ class Runner:
             return Output(self._zero(f"hold: {est.reason}"))
         dt = self._dt()
         q = self._q(est.state)
-        h_ref = self.trajectory.at(t)[0]
-        h_c, hdot_c = self.trajectory.at(t + m.lead_s)
-        out = self.core.control(q, h_c, hdot_c, dt)
+        # Lead compensation (gains.t_lead_s) is in the feedforward only: the
+        # error is always against h_d(t).
+        h_ref, hdot_c = reference(self.trajectory, t, self.cfg.gains.t_lead_s)
+        out = self.core.control(q, h_ref, hdot_c, dt)
         v = tuple(float(x) for x in out.v)
         h = tuple(float(x) for x in out.h)
         if not all(math.isfinite(x) for x in v + h):
@@ -428,6 +436,7 @@ class Runner:
         if t >= m.settle_s:
             self.tally.errors_m.append(err)
         self.tally.final_error_m = err
+        self.tally.track.append((t, h_ref, h, q, e))
         self.q_arm = servo.integrate(self.q_arm, v[4:7], dt, self.cfg.servos.joints)
         return Output(Setpoint(v[0:3], v[3], "track"), None, h_ref, h, e, v, bool(out.saturated))
 
