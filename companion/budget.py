@@ -64,7 +64,8 @@ def check(plan: Plan, sizes: WireSizes, baud: int | None,
     cap = link_capacity_bytes_per_s(baud)
     if cap is None:
         return Verdict("ok", out, back, None, None,
-                       f"planned {out:.0f} B/s out, {back:.0f} B/s of acks back (network link)")
+                       f"planned {out:.0f} B/s out, {back:.0f} B/s of telemetry and acks back "
+                       "(network link: no capacity limit)")
     fraction = max(out, back) / cap
     text = (f"planned {out:.0f} B/s out ({fraction:.0%} of {cap:.0f} B/s at {baud} baud), "
             f"{back:.0f} B/s of telemetry and acks back")

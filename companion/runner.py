@@ -600,6 +600,11 @@ class Runner:
 
     def _send(self, now: float, out: Output, est) -> None:
         if self.encoder is None:
+            # A UDP autopilot (or a router) may wait to hear from us first:
+            # heartbeat as system link.target_system (or 1) until we know it.
+            if self.phase is Phase.CONNECT:
+                self.link.set_source_system(self.cfg.link.target_system or 1)
+                self._send_heartbeat(now)
             return
         sp = out.setpoint
         # After a heartbeat loss only zero velocity may leave (it is always safe).
