@@ -98,6 +98,17 @@ class ParamValue:
 
 
 @dataclass(frozen=True)
+class GlobalPosition:
+    t_s: float
+    alt_amsl_m: float
+    alt_rel_home_m: float
+
+    @property
+    def home_amsl_m(self) -> float:
+        return self.alt_amsl_m - self.alt_rel_home_m
+
+
+@dataclass(frozen=True)
 class LandedState:
     t_s: float
     landed_state: int            # MAV_LANDED_STATE_*
@@ -171,6 +182,7 @@ _DECODERS = {
     "STATUSTEXT": _statustext,
     "PARAM_VALUE": _param_value,
     "EXTENDED_SYS_STATE": lambda m, t: LandedState(t, m.landed_state),
+    "GLOBAL_POSITION_INT": lambda m, t: GlobalPosition(t, m.alt / 1000.0, m.relative_alt / 1000.0),
 }
 
 
@@ -252,4 +264,5 @@ MSG_IDS = {
     "ATTITUDE": mavlink.MAVLINK_MSG_ID_ATTITUDE,
     "SERVO_OUTPUT_RAW": mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,
     "EXTENDED_SYS_STATE": mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+    "GLOBAL_POSITION_INT": mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
 }

@@ -221,6 +221,8 @@ class Runner:
         self.commands.on_ack(ack.command, ack.result)
 
     def _check_servos(self, rec) -> None:
+        if self.profile is None or self.profile.servo_command != "servo":
+            return      # PX4 actuator-set indices are not output numbers
         bad = servo.mismatches(rec.pwm_us, self.servos.last_sent_pwm, self.cfg.servos.joints,
                                self.cfg.servos.check_tolerance_us)
         if bad and any(rec.t_s - self.servos.last_sent_t[j] > 0.5 for j in bad):
@@ -364,20 +366,33 @@ class Runner:
         return Output(sp)
 
     def _phase_takeoff(self, now, est) -> Output:
-        m = self.cfg.mission
-        if est.state is not None and est.state.pos_enu[2] >= m.takeoff_alt_m - m.takeoff_tolerance_m:
-            return Output(None, Event.AIRBORNE)
+        """MAV_CMD_NAV_TAKEOFF on both autopilots. ArduCopter climbs in GUIDED (no
+        velocity setpoint meanwhile: one would end the take-off); PX4 climbs in
+        AUTO.TAKEOFF, ends in AUTO.LOITER, and OFFBOARD is taken back after a
+        new pre-stream of setpoints."""
+        m, p = self.cfg.mission, self.profile
         if self._timed_out(now, self.cfg.failsafe.phase_timeout_s):
             return Output(None, Event.GIVE_UP)
         self._arm_posture(now)
-        if self.profile.takeoff_by_command:
-            # No velocity setpoints while ArduCopter climbs: one would end the take-off.
-            self._command(now, CMD_TAKEOFF, (0, 0, 0, 0, 0, 0, m.takeoff_alt_m), retry_refused=True)
-            return Output(None)
-        if est.state is None:
-            return Output(self._zero(f"hold: {est.reason}"))
-        climb = min(m.goto_speed_mps, m.goto_gain * (m.takeoff_alt_m - est.state.pos_enu[2]))
-        return Output(Setpoint.from_enu((0.0, 0.0, max(climb, 0.2)), 0.0, est.state.yaw_enu, "takeoff"))
+        reached = est.state is not None and est.state.pos_enu[2] >= m.takeoff_alt_m - m.takeoff_tolerance_m
+        if reached:
+            if p.is_control_mode(self.vehicle.mode() or 0):
+                return Output(None, Event.AIRBORNE)
+            t0 = self.pm.setdefault("restream_t", now)
+            if now - t0 >= p.prestream_s:
+                self._command(now, CMD_MODE, p.set_mode_params(p.control_mode), retry_refused=True)
+            return Output(self._zero(f"pre-stream for {p.control_mode_name}"))
+        if self.pm.get("restream_t") is not None:
+            return Output(self._zero(f"pre-stream for {p.control_mode_name}"))
+        if p.name == "px4":
+            home = self.vehicle.home_amsl_m
+            if home is None:
+                return Output(None)             # PX4 wants AMSL: wait for GLOBAL_POSITION_INT
+            params = (0, 0, 0, math.nan, math.nan, math.nan, home + m.takeoff_alt_m)
+        else:
+            params = (0, 0, 0, 0, 0, 0, m.takeoff_alt_m)
+        self._command(now, CMD_TAKEOFF, params, retry_refused=True)
+        return Output(None)
 
     def _phase_goto_start(self, now, est) -> Output:
         m = self.cfg.mission
@@ -490,14 +505,15 @@ class Runner:
 
     def _phase_idle(self, now, est) -> Output:
         """Service: wait for the pilot to switch *to* GUIDED/OFFBOARD (an edge, so a
-        restarted service does not grab a vehicle that was left in GUIDED)."""
+        restarted service does not grab a vehicle that was left in GUIDED) with
+        the vehicle armed and in the air (never fight a take-off)."""
         mode = self.vehicle.mode()
         in_control = self.profile is not None and mode is not None and self.profile.is_control_mode(mode)
         if not in_control:
             self.pm["seen_other_mode"] = True
             return Output(None)
-        if self.pm.get("seen_other_mode") and self.vehicle.armed() and est.state is not None \
-                and not self.hb_lost:
+        if self.pm.get("seen_other_mode") and self.vehicle.armed() and self.vehicle.in_air() \
+                and est.state is not None and not self.hb_lost:
             return Output(None, Event.MODE_GAINED)
         return Output(None)
 
@@ -557,7 +573,7 @@ class Runner:
             self.setup["streams_t"] = now
             self.setup["streams_tries"] += 1
             wanted = {"LOCAL_POSITION_NED": r.telemetry_hz, "ATTITUDE": r.telemetry_hz,
-                      "EXTENDED_SYS_STATE": 2.0}
+                      "EXTENDED_SYS_STATE": 2.0, "GLOBAL_POSITION_INT": 2.0}
             if r.servo_output_hz > 0:
                 wanted["SERVO_OUTPUT_RAW"] = r.servo_output_hz
             for name, hz in wanted.items():

@@ -11,8 +11,8 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass
 
-from companion.bridge import (Attitude, CommandAck, Heartbeat, LandedState, LocalPosition,
-                              ParamValue, ServoOutputs, StatusText)
+from companion.bridge import (Attitude, CommandAck, GlobalPosition, Heartbeat, LandedState,
+                              LocalPosition, ParamValue, ServoOutputs, StatusText)
 
 MAV_AUTOPILOT_INVALID = 8
 NOT_AUTOPILOT_TYPES = {6, 18, 26, 27}   # GCS, onboard controller, gimbal, ADSB
@@ -31,6 +31,7 @@ class VehicleView:
         self.identity: Identity | None = None
         self.heartbeat: Heartbeat | None = None
         self.landed: LandedState | None = None
+        self.home_amsl_m: float | None = None
         self.servo: ServoOutputs | None = None
         self.params: dict[str, float] = {}
         self.texts: deque[StatusText] = deque(maxlen=50)
@@ -66,6 +67,8 @@ class VehicleView:
             self._att_times.append(record.t_s)
         elif isinstance(record, LandedState):
             self.landed = record
+        elif isinstance(record, GlobalPosition):
+            self.home_amsl_m = record.home_amsl_m
         elif isinstance(record, ServoOutputs):
             self.servo = record
         elif isinstance(record, StatusText):
@@ -82,6 +85,10 @@ class VehicleView:
     def mode(self) -> int | None:
         return None if self.heartbeat is None else self.heartbeat.custom_mode
 
+    def in_air(self) -> bool:
+        """EXTENDED_SYS_STATE says flying (not on the ground, not taking off or landing)."""
+        return self.landed is not None and self.landed.landed_state == 2   # MAV_LANDED_STATE_IN_AIR
+
     def armed(self) -> bool:
         return self.heartbeat is not None and self.heartbeat.armed
 
@@ -97,6 +104,7 @@ class VehicleView:
 
     def last_prearm_text(self) -> str:
         for t in reversed(self.texts):
-            if "prearm" in t.text.lower() or "pre-arm" in t.text.lower():
+            low = t.text.lower()
+            if "prearm" in low or "pre-arm" in low or "preflight" in low:
                 return t.text
         return ""

@@ -121,6 +121,12 @@ class FakeAutopilot:
                 return self.ack(c, mavlink.MAV_RESULT_FAILED)
             self.takeoff_alt = m.param7
             return self.ack(c, 0)
+        if c == mavlink.MAV_CMD_NAV_TAKEOFF and self.px4:
+            if not self.armed or not math.isfinite(m.param7):
+                return self.ack(c, mavlink.MAV_RESULT_DENIED)
+            self.takeoff_alt = m.param7 - 584.0          # AMSL
+            self.mode = (4 << 16) | (2 << 24)            # AUTO.TAKEOFF
+            return self.ack(c, 0)
         if c == mavlink.MAV_CMD_DO_SET_SERVO and not self.px4:
             self.servo[int(m.param1) - 1] = int(m.param2)
             return self.ack(c, 0)
@@ -142,6 +148,9 @@ class FakeAutopilot:
             target = [0.0, 0.0, 0.5]
         elif self.takeoff_alt is not None:
             target = [0.0, 0.0, -1.0 if -self.pos[2] < self.takeoff_alt else 0.0]
+            if self.px4 and -self.pos[2] >= self.takeoff_alt:
+                self.takeoff_alt = None
+                self.mode = (4 << 16) | (3 << 24)        # AUTO.LOITER
         a = min(1.0, dt / self.tau)
         for i in range(3):
             self.vel[i] += a * (target[i] - self.vel[i])
@@ -173,6 +182,12 @@ class FakeAutopilot:
             self.send(mavlink.MAVLink_local_position_ned_message(ms, *self.pos, *self.vel))
         elif mid == mavlink.MAVLINK_MSG_ID_ATTITUDE:
             self.send(mavlink.MAVLink_attitude_message(ms, 0, 0, self.yaw, 0, 0, self.yaw_rate_sp))
+        elif mid == mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            self.send(mavlink.MAVLink_global_position_int_message(
+                ms, 0, 0, int((584.0 - self.pos[2]) * 1000), int(-self.pos[2] * 1000), 0, 0, 0, 0))
+        elif mid == mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
+            state = 2 if self.armed and -self.pos[2] > 0.3 else 1
+            self.send(mavlink.MAVLink_extended_sys_state_message(0, state))
         elif mid == mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW:
             self.send(mavlink.MAVLink_servo_output_raw_message(ms * 1000, 0, *self.servo))
 
