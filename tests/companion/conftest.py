@@ -28,3 +28,93 @@ def free_udp_port():
     port = s.getsockname()[1]
     s.close()
     return port
+
+
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+PY = sys.executable
+
+
+class Proc:
+    """A child ``python -m companion ...`` with stderr collected line by line."""
+
+    def __init__(self, args, env=None):
+        e = dict(os.environ)
+        e["PYTHONPATH"] = str(ROOT)
+        e.update(env or {})
+        self.p = subprocess.Popen([PY, "-m", "companion", *args], cwd=str(ROOT), env=e,
+                                  stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                  stderr=subprocess.PIPE, text=True)
+        self.lines: list[str] = []
+        self.out: list[str] = []
+        self._t = threading.Thread(target=self._read, daemon=True)
+        self._t.start()
+        self._to = threading.Thread(target=lambda: self.out.extend(self.p.stdout), daemon=True)
+        self._to.start()
+
+    def _read(self):
+        for line in self.p.stderr:
+            self.lines.append(line.rstrip("\n"))
+
+    def wait_line(self, text: str, timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if any(text in line for line in self.lines):
+                return True
+            if self.p.poll() is not None:
+                time.sleep(0.1)
+                return any(text in line for line in self.lines)
+            time.sleep(0.02)
+        return False
+
+    def finish(self, timeout: float):
+        try:
+            self.p.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.kill()
+            raise
+        self._t.join(5.0)
+        self._to.join(5.0)
+        return self.p.returncode, "".join(self.out)
+
+    def kill(self):
+        if self.p.poll() is None:
+            self.p.kill()
+            self.p.wait(5)
+
+
+@pytest.fixture
+def proc():
+    made = []
+
+    def start(args, env=None):
+        made.append(Proc(args, env))
+        return made[-1]
+
+    yield start
+    for p in made:
+        p.kill()
+
+
+@pytest.fixture
+def mock_server():
+    """A threaded sitl_mock on 127.0.0.1 with a fast boot; stopped after the test."""
+    from sitl_mock import MockServer, load_config, with_changes
+    made = []
+
+    def start(profile="ardupilot", speedup=10.0, endpoints=("udpin:127.0.0.1:0",), **autopilot):
+        cfg = with_changes(load_config(), "autopilot", profile=profile, origin_delay_s=1.0,
+                           prearm_delay_s=2.0, **autopilot)
+        srv = MockServer(list(endpoints), cfg, speedup=speedup).start()
+        made.append(srv)
+        return srv
+
+    yield start
+    for srv in made:
+        srv.stop()
