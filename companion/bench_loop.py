@@ -14,7 +14,9 @@
   is the loop's rate, not its latency, and is not included;
 * ``budget``: the planned command-stream bytes/s at 50 Hz against 57600 and
   115200 baud, from message sizes measured with pymavlink, for arm
-  commands every cycle (the naive design) and at the bounded rates.
+  commands every cycle (the naive design) and at the bounded rates;
+* ``flown``: the bytes/s actually sent while tracking and the tracking
+  error, from missions flown in lockstep against sitl_mock.
 """
 
 from __future__ import annotations
@@ -151,10 +153,32 @@ def budget_figures() -> dict:
     return out
 
 
+def flown_figures() -> dict:
+    """Missions flown in lockstep against the mock (default dynamics): the
+    command stream actually sent while tracking, and the tracking error with
+    and without lead compensation (``gains.t_lead_s``)."""
+    import dataclasses
+    from companion.config import load_config
+    from companion.lockstep import fly_lockstep
+    out = {}
+    for name, lead in (("saddle", 0.0), ("saddle", 0.3), ("short", 0.0)):
+        cfg = load_config(f"missions/{name}.toml")
+        cfg = dataclasses.replace(cfg, gains=dataclasses.replace(cfg.gains, t_lead_s=lead))
+        s = fly_lockstep(cfg).summary()
+        out[f"{name}_lead_{lead:g}s"] = {
+            "rms_error_m": s["rms_error_m"], "max_error_m": s["max_error_m"],
+            "landed": s["landed"], "bytes_per_s_tracking": s["bytes_per_s_tracking"],
+            "fraction_of_57600": s["bytes_per_s_tracking"] / 5760.0,
+            "fraction_of_115200": s["bytes_per_s_tracking"] / 11520.0,
+            "servo_commands": s["servo_commands"]}
+    return out
+
+
 def bench_figures(quick: bool = False) -> dict:
     """All the loop figures as a dict (nothing printed)."""
     return {
         "period_error": period_figures(1.5 if quick else 10.0),
         "latency_telemetry_to_setpoint": latency_figures(200 if quick else 2000),
-        "command_stream_50hz": budget_figures(),
+        "command_stream_50hz_planned": budget_figures(),
+        "flown_lockstep": flown_figures(),
     }

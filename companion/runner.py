@@ -97,6 +97,7 @@ class Tally:
     notes: list = field(default_factory=list)          # (t, text) for the log / stderr
     timeout_param: dict = field(default_factory=dict)  # name, found, set
     track: deque = field(default_factory=lambda: deque(maxlen=1 << 17))  # (t, h_d, h, q, e)
+    track_bytes: list = field(default_factory=list)   # t0, bytes0, t1, bytes1 of tracking
 
 
 class Runner:
@@ -291,6 +292,9 @@ class Runner:
             self.pm["was_commanding"] = old in COMMANDING or old is Phase.FAILSAFE
         if new is Phase.TRACK:
             self._enter_track(now)
+            self.tally.track_bytes = [now, self.link.stats.bytes_sent, now, self.link.stats.bytes_sent]
+        elif old is Phase.TRACK and self.tally.track_bytes:
+            self.tally.track_bytes[2:] = [now, self.link.stats.bytes_sent]
 
     # --- 4: behaviours ------------------------------------------------------------
 
@@ -673,6 +677,12 @@ class Runner:
 
     # --- report --------------------------------------------------------------------------
 
+    def _tracking_rate(self) -> float | None:
+        tb = self.tally.track_bytes
+        if not tb or tb[2] <= tb[0]:
+            return None
+        return (tb[3] - tb[1]) / (tb[2] - tb[0])
+
     def summary(self) -> dict:
         errs = self.tally.errors_m
         elapsed = max(self.clock.now() - self.t_start, 1e-9)
@@ -691,6 +701,7 @@ class Runner:
             "period_p50_ms": percentile(periods, 50) * 1e3 if periods else None,
             "period_p99_ms": percentile(periods, 99) * 1e3 if periods else None,
             "bytes_per_s_sent": self.link.stats.bytes_sent / elapsed,
+            "bytes_per_s_tracking": self._tracking_rate(),
             "bytes_sent": self.link.stats.bytes_sent,
             "msgs_sent": self.link.stats.msgs_sent,
             "setpoints_sent": self.tally.setpoints_sent,

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from pathlib import Path
 
 from companion import app
@@ -34,7 +35,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--config", required=True, metavar="FILE", help="configuration / mission TOML")
     p.add_argument("--connect", metavar="URL", help="override link.url")
     p.add_argument("--speedup", type=float, default=1.0, help="clock speed-up (tests against a fast mock)")
-    p.add_argument("--out", metavar="DIR", help="write flight.tlog and cycles.csv here")
+    p.add_argument("--out", metavar="DIR",
+                   help="write DIR/<UTC start time>/flight.tlog and cycles.csv")
     return p
 
 
@@ -86,8 +88,10 @@ def serve(cfg, core, endpoint, args) -> int:
     notifier = Notifier()
     tlog = csv = None
     if args.out:
-        Path(args.out).mkdir(parents=True, exist_ok=True)
-        tlog, csv = TlogWriter(Path(args.out) / "flight.tlog"), CycleCsv(Path(args.out) / "cycles.csv")
+        # One folder per run: a restart by systemd must not overwrite the last flight's logs.
+        out = Path(args.out) / time.strftime("%Y%m%d-%H%M%S", time.gmtime())
+        out.mkdir(parents=True, exist_ok=True)
+        tlog, csv = TlogWriter(out / "flight.tlog"), CycleCsv(out / "cycles.csv")
     link = Link(endpoint, clock, source_component=cfg.link.source_component,
                 reconnect_interval_s=cfg.link.reconnect_interval_s, tlog=tlog)
     runner = Runner(cfg, core, link, clock, table=SERVICE, logs=csv, on_note=app.stderr_note)

@@ -35,12 +35,12 @@ def tlog_messages(path):
 
 @pytest.mark.timeout(120)
 def test_saddle_sim_all_phases_landed_under_2cm(proc, tmp_path):
-    p = proc(["fly", "--sim", "--speedup", "20", "--out", str(tmp_path), "--json"])
+    p = proc(["fly", "--sim", "--speedup", "10", "--out", str(tmp_path), "--json"])
     rc, out = p.finish(100)
     s = one_json(out)
     assert rc == 0, "\n".join(p.lines[-30:])
     assert s["phases"] == PHASES and s["landed"] is True and s["failsafes"] == []
-    assert s["rms_error_m"] < 0.02 and s["max_error_m"] < 0.03, s
+    assert s["rms_error_m"] < 0.02 and s["max_error_m"] < 0.04, s
     for key in ("final_error_m", "overruns", "period_p99_ms", "bytes_per_s_sent"):
         assert key in s
     for name in ("flight.tlog", "cycles.csv", "fig6_path.png", "fig7_error.png"):

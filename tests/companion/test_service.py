@@ -79,7 +79,8 @@ def test_service_ready_watchdog_handover_yield_and_sigterm(proc, mock_server, tm
         gcs.close()
         notify.close()
 
-    log = mavutil.mavlink_connection(str(tmp_path / "flight.tlog"), dialect="ardupilotmega")
+    (tlog,) = tmp_path.glob("*/flight.tlog")
+    log = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
     msgs = []
     while (m := log.recv_match()) is not None:
         msgs.append(m)

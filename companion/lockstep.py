@@ -1,0 +1,89 @@
+"""The runner in lockstep with the mock autopilot: no sockets, no sleeping.
+
+The same :class:`companion.runner.Runner` as in flight; only the link (bytes
+to and from :class:`sitl_mock.Lockstep`) and the clock (a
+:class:`companion.clock.ManualClock` driven cycle by cycle) differ. A full
+mission runs in a fraction of its flight time and deterministically, for
+tests and for the benchmark's measured byte rates.
+"""
+
+from __future__ import annotations
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from companion import app
+from companion.clock import ManualClock
+from companion.link import LinkStats
+from companion.mission import MISSION
+from companion.rate import RateScheduler
+from companion.runner import Runner
+
+
+class LockstepLink:
+    """The :class:`companion.link.Link` interface over a ``sitl_mock.Lockstep``."""
+
+    def __init__(self, lockstep, clock, source_component: int = 191, tlog=None) -> None:
+        self.lk = lockstep
+        self.clock = clock
+        self.tlog = tlog
+        self.mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=source_component)
+        self.mav.robust_parsing = True
+        self.stats = LinkStats()
+        self.up = True
+        self.last_error = ""
+        self._rx = b""
+
+    def set_source_system(self, sysid: int) -> None:
+        self.mav.srcSystem = sysid
+
+    def push(self, data: bytes) -> None:
+        self._rx += data
+
+    def drain(self):
+        data, self._rx = self._rx, b""
+        if not data:
+            return []
+        now = self.clock.now()
+        self.stats.bytes_received += len(data)
+        out = []
+        for msg in self.mav.parse_buffer(data) or ():
+            if msg.get_type() == "BAD_DATA":
+                self.stats.bad_frames += 1
+                continue
+            self.stats.msgs_received += 1
+            if self.tlog is not None:
+                self.tlog.write(self.clock.unix_time(now), msg.get_msgbuf())
+            out.append((msg, now))
+        return out
+
+    def send(self, msg) -> bool:
+        buf = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        self.lk.send(buf)
+        self.stats.bytes_sent += len(buf)
+        self.stats.msgs_sent += 1
+        if self.tlog is not None:
+            self.tlog.write(self.clock.unix_time(self.clock.now()), buf)
+        return True
+
+    def close(self) -> None:
+        self.up = False
+
+
+def fly_lockstep(cfg, mock_cfg=None, *, table=MISSION, until_s: float = 600.0, each=None):
+    """Fly ``cfg``'s mission against the mock in lockstep; returns the runner."""
+    from sitl_mock import Lockstep
+    lk = Lockstep(mock_cfg)
+    clock = ManualClock()
+    link = LockstepLink(lk, clock, cfg.link.source_component)
+    runner = Runner(cfg, app.make_core(cfg), link, clock, table=table)
+    sched = RateScheduler(clock, cfg.rate.control_hz)
+    last = clock.now()
+    while not runner.finished and clock.now() < until_s:
+        sched.wait()
+        link.push(lk.step(clock.now() - last))
+        last = clock.now()
+        runner.step()
+        if each is not None:
+            each(runner, lk)
+    return runner
