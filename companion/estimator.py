@@ -3,7 +3,8 @@
 Pure: records in, an :class:`Estimate` out, with the time as an argument.
 A record with a non-finite number is rejected (counted, never stored,
 and the previous one of its kind dropped: the sensor is failing); a
-stored record older than ``timeout_s`` is stale. Either way the estimate
+stored record older than ``timeout_s`` is stale, and so is one that keeps arriving with the same autopilot
+timestamp (a frozen estimator). Either way the estimate
 has ``state=None`` and a ``reason`` the runner logs with its hold command.
 """
 
@@ -42,16 +43,36 @@ class Estimator:
         self.position: LocalPosition | None = None
         self.attitude: Attitude | None = None
         self.rejected = 0
+        self.frozen = 0              # repeated samples (same autopilot timestamp)
         self.last_reject_reason = ""
+
+    def _fresh(self, new, old) -> bool:
+        """False for a record whose autopilot timestamp did not move on.
+
+        A frozen estimator keeps sending the same sample with the same
+        ``time_boot_ms``: receiving it again must not make it fresh. A
+        timestamp far in the past is a reboot (accepted); slightly in the
+        past, a reordered packet (dropped).
+        """
+        if old is None or new.time_boot_ms > old.time_boot_ms:
+            return True
+        if old.time_boot_ms - new.time_boot_ms > 1000:
+            return True
+        self.frozen += 1
+        return False
 
     def update(self, record) -> None:
         if isinstance(record, LocalPosition):
+            if not self._fresh(record, self.position):
+                return
             if _finite(*record.pos_enu, *record.vel_enu):
                 self.position = record
             else:  # a failing sensor: drop what we had too, do not fly on it
                 self.position = None
                 self._reject("non-finite LOCAL_POSITION_NED")
         elif isinstance(record, Attitude):
+            if not self._fresh(record, self.attitude):
+                return
             if _finite(record.yaw_enu, record.yaw_rate_enu, record.roll_rad, record.pitch_rad):
                 self.attitude = record
             else:

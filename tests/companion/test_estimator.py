@@ -48,3 +48,23 @@ def test_reset_forgets():
     e.update(pos(1.0)); e.update(att(1.0))
     e.reset()
     assert e.estimate(1.0).state is None
+
+
+def test_frozen_telemetry_goes_stale():
+    e = Estimator(0.5)
+    e.update(pos(1.0)); e.update(att(1.0))
+    frozen = pos(1.0)
+    for k in range(1, 20):                       # the same sample keeps arriving
+        e.update(LocalPosition(1.0 + 0.05 * k, frozen.time_boot_ms, frozen.pos_enu, frozen.vel_enu))
+        e.update(att(1.0 + 0.05 * k))
+    est = e.estimate(1.95)
+    assert est.state is None and "stale" in est.reason and e.frozen == 19
+
+
+def test_reboot_timestamps_are_accepted():
+    e = Estimator(0.5)
+    e.update(LocalPosition(100.0, 90_000, (1.0, 2.0, 3.0), (0.0, 0.0, 0.0)))
+    e.update(LocalPosition(100.1, 89_990, (9.0, 9.0, 9.0), (0.0, 0.0, 0.0)))   # reordered: dropped
+    assert e.position.pos_enu == (1.0, 2.0, 3.0)
+    e.update(LocalPosition(103.0, 500, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))      # rebooted
+    assert e.position.time_boot_ms == 500

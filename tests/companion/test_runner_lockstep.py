@@ -174,3 +174,15 @@ def test_service_waits_for_guided_tracks_and_yields():
     runner.request_stop("SIGTERM")
     cycle(clock, ap, runner, 1)
     assert runner.finished
+
+
+def test_no_heartbeat_from_a_hung_loop():
+    cfg, clock, ap, runner = setup()
+    assert fly_until(clock, ap, runner, "track")
+    sent_before = runner.last_heartbeat_sent
+    clock.advance(1.2)                    # the loop hung for 60 periods: a heartbeat is due
+    ap.advance(1.2)
+    runner.step()
+    assert runner.last_heartbeat_sent == sent_before   # no heartbeat from that cycle
+    cycle(clock, ap, runner, 60)
+    assert runner.last_heartbeat_sent > sent_before    # healthy again: heartbeats resume
