@@ -174,11 +174,26 @@ def flown_figures() -> dict:
     return out
 
 
+def _flat(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        key = f"{prefix}.{k}" if prefix else str(k)
+        if isinstance(v, dict):
+            out.update(_flat(v, key))
+        else:
+            out[key] = round(v, 4) if isinstance(v, float) else v
+    return out
+
+
 def bench_figures(quick: bool = False) -> dict:
-    """All the loop figures as a dict (nothing printed)."""
-    return {
-        "period_error": period_figures(1.5 if quick else 10.0),
-        "latency_telemetry_to_setpoint": latency_figures(200 if quick else 2000),
-        "command_stream_50hz_planned": budget_figures(),
-        "flown_lockstep": flown_figures(),
-    }
+    """All the loop figures as a flat dict of scalars (nothing printed).
+
+    Keys: ``loop.<policy>_<load>_<rate>hz.<stat>``, ``latency.<stat>``,
+    ``budget.<plan>.<baud>.*``, ``flown.<mission>_lead_<s>.*``.
+    """
+    return _flat({
+        "loop": period_figures(1.5 if quick else 10.0),
+        "latency": latency_figures(200 if quick else 2000),
+        "budget": budget_figures(),
+        "flown": flown_figures(),
+    })
