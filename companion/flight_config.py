@@ -27,11 +27,14 @@ class LinkConfig:
                                   doc="our component id (191 = MAV_COMP_ID_ONBOARD_COMPUTER)")
     target_system: int = param(0, min=0, max=255,
                                doc="autopilot system id; 0 = from the first autopilot heartbeat")
-    heartbeat_hz: float = param(1.0, unit="Hz", gt=0.0, max=10.0)
+    heartbeat_hz: float = param(1.0, unit="Hz", gt=0.0, max=10.0,
+                                doc="our HEARTBEAT rate (sent only while the loop is healthy)")
     reconnect_interval_s: float = param(1.0, unit="s", gt=0.0, max=60.0,
                                         doc="minimum time between reopen attempts (tcp, serial)")
-    budget_warn_fraction: float = param(0.5, gt=0.0, max=1.0)
-    budget_refuse_fraction: float = param(0.8, gt=0.0, max=1.0)
+    budget_warn_fraction: float = param(0.5, gt=0.0, max=1.0,
+                                        doc="warn when the planned byte rate exceeds this share of the serial link")
+    budget_refuse_fraction: float = param(0.8, gt=0.0, max=1.0,
+                                          doc="refuse to start above this share of the serial link")
 
     def __post_init__(self) -> None:
         if not self.budget_warn_fraction < self.budget_refuse_fraction:
@@ -71,8 +74,8 @@ class FailsafeConfig:
                                       doc="value written to GUID_TIMEOUT / COM_OF_LOSS_T")
     healthy_timeout_s: float = param(120.0, unit="s", gt=0.0,
                                      doc="give up if the vehicle is not ready to arm by then")
-    arm_attempts: int = param(10, min=1, max=100)
-    arm_retry_interval_s: float = param(3.0, unit="s", gt=0.0)
+    arm_attempts: int = param(10, min=1, max=100, doc="arming commands before giving up")
+    arm_retry_interval_s: float = param(3.0, unit="s", gt=0.0, doc="wait after a refused arming")
     command_retry_s: float = param(1.0, unit="s", gt=0.0,
                                    doc="resend an unacknowledged command after this long")
     phase_timeout_s: float = param(60.0, unit="s", gt=0.0,
@@ -83,9 +86,11 @@ class FailsafeConfig:
 
 @dataclass(frozen=True)
 class GeofenceConfig:
-    enabled: bool = param(True)
-    min_enu_m: tuple[float, ...] = param((-50.0, -50.0, 0.0), unit="m", length=3)
-    max_enu_m: tuple[float, ...] = param((50.0, 50.0, 20.0), unit="m", length=3)
+    enabled: bool = param(True, doc="stop at the fence; refuse missions whose trajectory leaves it")
+    min_enu_m: tuple[float, ...] = param((-50.0, -50.0, 0.0), unit="m", length=3,
+                                         doc="lower corner of the box, ENU from home")
+    max_enu_m: tuple[float, ...] = param((50.0, 50.0, 20.0), unit="m", length=3,
+                                         doc="upper corner of the box, ENU from home")
 
     def __post_init__(self) -> None:
         for i, (lo, hi) in enumerate(zip(self.min_enu_m, self.max_enu_m)):
@@ -96,13 +101,13 @@ class GeofenceConfig:
 @dataclass(frozen=True)
 class JointCalibration:
     channel: int = param(9, min=1, max=16, doc="servo output (ArduPilot) / actuator index (PX4, 1-6)")
-    pwm_zero_us: float = param(1500.0, unit="us", min=800.0, max=2200.0)
-    pwm_per_rad: float = param(318.3, unit="us/rad", gt=0.0)
-    direction: int = param(1, min=-1, max=1)
-    min_rad: float = param(-1.5, unit="rad")
-    max_rad: float = param(1.5, unit="rad")
-    pwm_min_us: float = param(1000.0, unit="us", min=800.0, max=2200.0)
-    pwm_max_us: float = param(2000.0, unit="us", min=800.0, max=2200.0)
+    pwm_zero_us: float = param(1500.0, unit="us", min=800.0, max=2200.0, doc="PWM at 0 rad")
+    pwm_per_rad: float = param(318.3, unit="us/rad", gt=0.0, doc="PWM change per radian")
+    direction: int = param(1, min=-1, max=1, doc="1 or -1: the servo's sense of rotation")
+    min_rad: float = param(-1.5, unit="rad", doc="joint setpoints are kept above this")
+    max_rad: float = param(1.5, unit="rad", doc="and below this")
+    pwm_min_us: float = param(1000.0, unit="us", min=800.0, max=2200.0, doc="PWM output limits")
+    pwm_max_us: float = param(2000.0, unit="us", min=800.0, max=2200.0, doc="PWM output limits")
 
     def __post_init__(self) -> None:
         if self.direction not in (-1, 1):
@@ -122,7 +127,7 @@ def _default_joints() -> tuple[JointCalibration, ...]:
 
 @dataclass(frozen=True)
 class ServoConfig:
-    enabled: bool = param(True)
+    enabled: bool = param(True, doc="send arm commands (DO_SET_SERVO / DO_SET_ACTUATOR)")
     joints: tuple[JointCalibration, ...] = param(_default_joints(), length=3,
                                                  doc="one calibration per arm joint q1, q2, q3")
     deadband_us: float = param(5.0, unit="us", min=0.0, max=100.0,
@@ -140,19 +145,20 @@ class ServoConfig:
 
 @dataclass(frozen=True)
 class MissionConfig:
-    takeoff_alt_m: float = param(2.5, unit="m", gt=0.3, max=100.0)
-    takeoff_tolerance_m: float = param(0.15, unit="m", gt=0.0)
+    takeoff_alt_m: float = param(2.5, unit="m", gt=0.3, max=100.0, doc="take-off altitude above home")
+    takeoff_tolerance_m: float = param(0.15, unit="m", gt=0.0, doc="take-off done this close to it")
     arm_posture_rad: tuple[float, ...] = param((0.0, -0.5, 1.2), unit="rad", length=3,
                                                doc="initial joint angles q1, q2, q3")
     duration_s: float = param(0.0, unit="s", min=0.0,
                               doc="tracking time; 0 = the trajectory's own duration")
     settle_s: float = param(20.0, unit="s", min=0.0,
                             doc="errors are scored over the tracking phase after this")
-    end_action: str = param("land", choices=("land", "hold", "rtl"))
+    end_action: str = param("land", choices=("land", "hold", "rtl"),
+                            doc="after tracking and hold_s: land here, RTL, or hold (= hover, then land)")
     hold_s: float = param(2.0, unit="s", min=0.0, doc="hover before the end action")
     goto_tolerance_m: float = param(0.05, unit="m", gt=0.0,
                                     doc="end-effector distance to the start that ends go-to-start")
-    goto_speed_mps: float = param(1.0, unit="m/s", gt=0.0, max=10.0)
-    goto_gain: float = param(1.0, unit="1/s", gt=0.0, max=10.0)
+    goto_speed_mps: float = param(1.0, unit="m/s", gt=0.0, max=10.0, doc="go-to-start speed limit")
+    goto_gain: float = param(1.0, unit="1/s", gt=0.0, max=10.0, doc="go-to-start proportional gain")
     shift_to_start: bool = param(False, doc="translate the trajectory to start at the end effector "
                                              "(always on for amm serve)")
