@@ -26,7 +26,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from companion.frames import frd_to_ned
 from companion.params import ConfigError
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -35,6 +34,7 @@ from sitl_mock.config import MockConfig
 from sitl_mock.dynamics import Demand, Sensors, Vehicle, VehicleTruth
 from sitl_mock.params_proto import PX4_ACTUATOR_SET_FUNCTION, SERVO_FREE_FUNCTIONS, ParamTable
 from sitl_mock.servos import Servos
+from sitl_mock.setpoints import GuidedTarget, parse_ardupilot, parse_px4
 from sitl_mock.telemetry import DATA_STREAMS, STREAMABLE, Scheduler, ned_to_global
 
 __all__ = ["Autopilot", "Status", "GuidedTarget"]
@@ -46,13 +46,8 @@ FACE_TRAVEL_MIN_SPEED = 0.1     # m/s of commanded velocity before the nose foll
 PX4_TAKEOFF_ALT = 2.5           # MIS_TAKEOFF_ALT
 ARDUPILOT_LAND_ALT_LOW = 10.0   # LAND_ALT_LOW: below it, descend at LAND_SPEED
 FORCE_MAGIC = 21196             # param2 of ARM_DISARM that skips the checks
+RC_OVERRIDE_TIME_S = 3.0        # ArduPilot RC_OVERRIDE_TIME
 
-_MASK_POS = 0x7
-_MASK_VEL = 0x38
-_MASK_ACC = 0x1C0
-_MASK_FORCE = 0x200
-_MASK_YAW = 0x400
-_MASK_YAW_RATE = 0x800
 
 
 @dataclass(frozen=True)
@@ -65,25 +60,6 @@ class Status:
     pos_ned: tuple[float, float, float]
     vel_ned: tuple[float, float, float]
     yaw_ned: float
-
-
-@dataclass(frozen=True)
-class GuidedTarget:
-    """A setpoint as the autopilot understood it, NED earth frame, SI."""
-    kind: str                                   # "pos", "vel", "posvel", "accel", "stop"
-    pos_ned: tuple[float, float, float] | None = None
-    vel_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    accel_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    yaw_ned: float | None = None
-    yaw_rate_ned: float = 0.0
-    face_travel: bool = False
-    type_mask: int = 0
-    # PX4 per-axis semantics: which axes hold position (others follow velocity).
-    pos_axes: tuple[bool, bool, bool] = (False, False, False)
-
-
-def _finite(*vals: float) -> bool:
-    return all(math.isfinite(v) for v in vals)
 
 
 class Autopilot:
@@ -105,6 +81,10 @@ class Autopilot:
         self.estimate_fault: str | None = None
         self.rebooting_until = -math.inf
         self._src = (0, 0)
+        self._motors: list[int] | None = None
+        self._after_reboot: list = []
+        self.rc_override: dict[int, float] = {}
+        self.rc_override_s = -math.inf
         self.boot(now_s)
 
     # ----------------------------------------------------------------- state
@@ -182,7 +162,7 @@ class Autopilot:
         if self.outbox:
             out.extend(self.outbox)
             self.outbox = []
-        return out if now_s >= self.rebooting_until else []
+        return out
 
     def _tick(self, t: float) -> None:
         ap = self.ap
@@ -192,6 +172,9 @@ class Autopilot:
         if t < self.rebooting_until:
             self.demand = Demand(kind="off")
             return
+        if self._after_reboot:
+            self.outbox.extend(self._after_reboot)
+            self._after_reboot = []
         up = t - self.boot_s
         if not self.origin and up >= ap.origin_delay_s:
             self.origin = True
@@ -203,6 +186,9 @@ class Autopilot:
             self.prearm_ok = True
             if self._is_ap:
                 self._text(M.MAV_SEVERITY_INFO, "EKF3 IMU0 is using GPS")
+        if self.rc_override and t - self.rc_override_s > RC_OVERRIDE_TIME_S:
+            self._apply_rc_passthrough(t)
+            self.rc_override = {}
         self.servos.step(TICK_S)
         self._outputs_motors()
         tr = self.vehicle.truth()
@@ -250,7 +236,10 @@ class Autopilot:
         x = self.vehicle.x
         self.vehicle.x = [x[0], x[1], 0.0] + [0.0] * (len(x) - 3)
         self.vehicle.landed = True
+        self.vehicle._truth = None
+        self.outbox = []
         self.boot(self.rebooting_until)
+        self._after_reboot = self.outbox      # the boot banner, once the gap is over
         self.outbox = []
 
     def pilot_mode(self, mode: str, now_s: float) -> None:
@@ -335,13 +324,21 @@ class Autopilot:
         rate = self.cfg.dynamics.land_speed if alt < ARDUPILOT_LAND_ALT_LOW else self.cfg.dynamics.speed_dn_max
         return Demand(kind="vel", vel_ned=(0.0, 0.0, rate), descent_max=rate)
 
-    def _outputs_motors(self) -> None:
-        thr = self.vehicle.truth().thrust_ratio if self.armed else 0.0
-        pwm = 1000.0 + 1000.0 * thr if self.armed else 1000.0
+    def _motor_outputs(self) -> list[int]:
+        out = []
         for n in range(1, 17):
             fn = self.params.output_function(n)
             if (self._is_ap and 33 <= fn <= 40) or (not self._is_ap and 101 <= fn <= 108):
-                self.servos.set_direct(n, pwm)
+                out.append(n)
+        return out
+
+    def _outputs_motors(self) -> None:
+        thr = self.vehicle.truth().thrust_ratio if self.armed else 0.0
+        pwm = 1000.0 + 1000.0 * thr if self.armed else 1000.0
+        if self._motors is None:
+            self._motors = self._motor_outputs()
+        for n in self._motors:
+            self.servos.set_direct(n, pwm)
 
     # -------------------------------------------------------------- modes
     def _enter_mode(self, name: str, t: float) -> None:
@@ -423,10 +420,6 @@ class Autopilot:
         self.guided = None
         if text:
             self._text(M.MAV_SEVERITY_INFO, text)
-        if self.profile.behaviour.get(self.mode) in (P.LAND, P.RTL) and self._is_ap:
-            pass        # ArduPilot stays in LAND/RTL after touchdown
-        elif not self._is_ap:
-            self.mode = self.profile.boot_mode if self.mode in ("AUTO.LAND", "AUTO.RTL") else self.mode
 
     def _start_takeoff(self, alt_rel: float, t: float) -> None:
         self.phase = "takeoff_spool"
@@ -467,7 +460,10 @@ class Autopilot:
 
     def _command(self, cmd: int, p: tuple, t: float, frame: int | None = None) -> list:
         out: list = []
-        res = _COMMANDS.get(cmd, _cmd_unsupported)(self, p, t, out)
+        try:
+            res = _COMMANDS.get(cmd, _cmd_unsupported)(self, p, t, out)
+        except (ValueError, OverflowError):     # NaN/inf where an integer is needed
+            res, out = M.MAV_RESULT_DENIED, []
         return [self._ack(cmd, res)] + out
 
     def _on_set_mode(self, m, t: float) -> list:
@@ -488,7 +484,7 @@ class Autopilot:
         if len(self.sp_times) > 200:
             del self.sp_times[:100]
         tr = self.vehicle.truth()
-        target = (self._parse_ap if self._is_ap else self._parse_px4)(m, tr)
+        target = (parse_ardupilot if self._is_ap else parse_px4)(m, tr.pos_ned, tr.yaw)
         if self.profile.behaviour.get(self.mode) != P.GUIDED:
             if not self._is_ap and target is not None:
                 self.guided = target         # PX4 keeps the latest for OFFBOARD entry
@@ -504,97 +500,6 @@ class Autopilot:
         self.guided = target
         self.last_sp_s = t
         return []
-
-    def _parse_ap(self, m, tr: VehicleTruth) -> GuidedTarget | None:
-        """ArduCopter's reading of SET_POSITION_TARGET_LOCAL_NED (GCS_Mavlink.cpp)."""
-        mask, frame = m.type_mask, m.coordinate_frame
-        if frame not in self.profile.frames:
-            return GuidedTarget(kind="stop")          # "input is not valid so stop"
-        pos_ign = bool(mask & _MASK_POS)              # one bit ignores the group
-        vel_ign = bool(mask & _MASK_VEL)
-        acc_ign = bool(mask & _MASK_ACC)
-        yaw_ign = bool(mask & _MASK_YAW)
-        rate_ign = bool(mask & _MASK_YAW_RATE)
-        if mask & _MASK_FORCE and not acc_ign:
-            return None                               # force not supported: dropped
-        body = frame in (M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED)
-        offset = frame in (M.MAV_FRAME_LOCAL_OFFSET_NED, M.MAV_FRAME_BODY_NED,
-                           M.MAV_FRAME_BODY_OFFSET_NED)
-        pos = vel = acc = None
-        if not pos_ign:
-            if not _finite(m.x, m.y, m.z):
-                return GuidedTarget(kind="stop")
-            pos = (m.x, m.y, m.z)
-            if body:
-                pos = frd_to_ned(pos, tr.yaw)         # heading only, z stays earth-frame
-            if offset:
-                pos = (pos[0] + tr.pos_ned[0], pos[1] + tr.pos_ned[1], pos[2] + tr.pos_ned[2])
-        if not vel_ign:
-            if not _finite(m.vx, m.vy, m.vz):
-                return GuidedTarget(kind="stop")
-            vel = (m.vx, m.vy, m.vz)
-            if body:
-                vel = frd_to_ned(vel, tr.yaw)
-        if not acc_ign:
-            if not _finite(m.afx, m.afy, m.afz):
-                return GuidedTarget(kind="stop")
-            acc = (m.afx, m.afy, m.afz)
-            if body:
-                acc = frd_to_ned(acc, tr.yaw)
-        yaw = None
-        if not yaw_ign and math.isfinite(m.yaw):
-            yaw = m.yaw + (tr.yaw if body else 0.0)
-        rate = m.yaw_rate if not rate_ign and math.isfinite(m.yaw_rate) else 0.0
-        face = yaw_ign and rate_ign
-        common = dict(yaw_ned=yaw, yaw_rate_ned=rate, face_travel=face, type_mask=mask)
-        if pos is not None and vel is not None:
-            return GuidedTarget(kind="posvel", pos_ned=pos, vel_ned=vel,
-                                accel_ned=acc or (0.0, 0.0, 0.0), **common)
-        if vel is not None:
-            return GuidedTarget(kind="vel", vel_ned=vel, accel_ned=acc or (0.0, 0.0, 0.0), **common)
-        if acc is not None and pos is None:
-            return GuidedTarget(kind="accel", accel_ned=acc, **common)
-        if pos is not None and acc is None:
-            return GuidedTarget(kind="pos", pos_ned=pos, **common)
-        return GuidedTarget(kind="stop")
-
-    def _parse_px4(self, m, tr: VehicleTruth) -> GuidedTarget | None:
-        """PX4's reading: per-axis ignore bits, LOCAL_NED and BODY_NED only."""
-        mask, frame = m.type_mask, m.coordinate_frame
-        if frame not in self.profile.frames:
-            return None                               # PX4 drops other frames
-        body = frame == M.MAV_FRAME_BODY_NED
-        p_use = [not mask & b for b in (1, 2, 4)]
-        v_use = [not mask & b for b in (8, 16, 32)]
-        a_use = [not mask & b for b in (64, 128, 256)]
-        pos = [m.x, m.y, m.z]
-        vel = [m.vx, m.vy, m.vz]
-        acc = [m.afx, m.afy, m.afz]
-        if body:
-            pos = list(frd_to_ned(tuple(pos), tr.yaw))
-            pos = [pos[i] + tr.pos_ned[i] for i in range(3)]
-            vel = list(frd_to_ned(tuple(vel), tr.yaw))
-            acc = list(frd_to_ned(tuple(acc), tr.yaw))
-        pos_axes = tuple(p_use[i] and math.isfinite(pos[i]) for i in range(3))
-        vel_v = tuple(vel[i] if v_use[i] and math.isfinite(vel[i]) else 0.0 for i in range(3))
-        acc_v = tuple(acc[i] if a_use[i] and math.isfinite(acc[i]) else 0.0 for i in range(3))
-        if not any(pos_axes) and not any(v_use) and not any(a_use):
-            return None
-        yaw = m.yaw if not mask & _MASK_YAW and math.isfinite(m.yaw) else None
-        if yaw is None and not mask & _MASK_YAW_RATE and math.isfinite(m.yaw_rate):
-            rate = m.yaw_rate
-        else:
-            rate = 0.0                                # PX4 holds the heading
-        common = dict(yaw_ned=yaw, yaw_rate_ned=rate, type_mask=mask, pos_axes=pos_axes)
-        if all(pos_axes):
-            return GuidedTarget(kind="posvel" if any(v_use) else "pos", pos_ned=tuple(pos),
-                                vel_ned=vel_v, **common)
-        if any(pos_axes):
-            return GuidedTarget(kind="posvel", pos_ned=tuple(p if ok else 0.0 for p, ok in zip(pos, pos_axes)),
-                                vel_ned=vel_v, **common)
-        if any(v_use):
-            return GuidedTarget(kind="vel", vel_ned=vel_v, accel_ned=acc_v, **common)
-        return GuidedTarget(kind="accel", accel_ned=acc_v, **common)
 
     def _on_param_request_list(self, m, t: float) -> list:
         if not self._for_me(m.target_system, m.target_component):
@@ -620,6 +525,7 @@ class Autopilot:
         name = _param_id(m.param_id)
         if name not in self.params.names:
             return []
+        self._motors = None             # an output function may have changed
         try:
             cfg = self.params.set(name, float(m.param_value))
         except ConfigError as err:
@@ -632,6 +538,8 @@ class Autopilot:
         self.cfg = cfg
         self.ap = cfg.autopilot
         self.vehicle.set_params(cfg.dynamics)
+        self.vehicle.wind.p = cfg.wind
+        self.sensors.p = cfg.noise
         self.servos.p = cfg.servo
 
     def _param_value(self, index: int) -> object:
@@ -648,6 +556,54 @@ class Autopilot:
         for msg_id in ids or ():
             self.sched.set_rate(msg_id, m.req_message_rate if m.start_stop else 0.0, t)
         return []
+
+    def _on_rc_override(self, m, t: float) -> list:
+        """ArduPilot: outputs with SERVOn_FUNCTION = RCINk (50 + k) follow override channel k.
+
+        This is ArduPilot's one-message way to move several servo outputs at
+        once. 0 and 65535 leave a channel alone; the override lapses after
+        RC_OVERRIDE_TIME (3 s) without a new message, and then the outputs
+        fall back to their trim (1500 us: there is no RC receiver here).
+        Channels 1-4 (sticks) are accepted but do not fly the vehicle. Like
+        ArduPilot it obeys only the system id in SYSID_MYGCS (default 255):
+        a companion sending as the vehicle's system id must set it.
+        """
+        if not self._is_ap or not self._for_me(m.target_system, m.target_component):
+            return []
+        if self._src[0] != int(self.params.get("SYSID_MYGCS")):
+            return []                        # only from the GCS named by SYSID_MYGCS
+        for k in range(1, 19):
+            v = getattr(m, f"chan{k}_raw", 0)
+            if v not in (0, 0xFFFF):
+                self.rc_override[k] = float(v)
+        self.rc_override_s = t
+        self._apply_rc_passthrough(t)
+        return []
+
+    def _apply_rc_passthrough(self, t: float) -> None:
+        lapsed = t - self.rc_override_s > RC_OVERRIDE_TIME_S
+        for n in range(1, 17):
+            fn = self.params.output_function(n)
+            if 51 <= fn <= 66:
+                k = fn - 50
+                if lapsed or k not in self.rc_override:
+                    if self.servos.target[n - 1] != 0.0:
+                        self.servos.set(n, 1500.0)
+                else:
+                    self.servos.set(n, self.rc_override[k])
+
+    def _on_mission_request_list(self, m, t: float) -> list:
+        """No missions here: an empty list, so ground stations finish their download."""
+        if not self._for_me(m.target_system, m.target_component):
+            return []
+        return [M.MAVLink_mission_count_message(self._src[0], self._src[1], 0,
+                                                getattr(m, "mission_type", 0))]
+
+    def _on_timesync(self, m, t: float) -> list:
+        """Answer a TIMESYNC request (tc1 == 0) with our clock, as both autopilots do."""
+        if m.tc1 != 0:
+            return []
+        return [M.MAVLink_timesync_message(int((t - self.boot_s) * 1e9), m.ts1)]
 
     # -------------------------------------------------------------- telemetry
     def _measured(self) -> VehicleTruth:
@@ -902,6 +858,8 @@ def _cmd_set_interval(ap: Autopilot, p, t, out) -> int:
 
 def _cmd_get_interval(ap: Autopilot, p, t, out) -> int:
     msg_id = int(round(p[0]))
+    if not 0 <= msg_id <= 0xFFFF:
+        return M.MAV_RESULT_DENIED
     out.append(M.MAVLink_message_interval_message(msg_id, ap.sched.interval_us(msg_id)))
     return M.MAV_RESULT_ACCEPTED
 
@@ -957,6 +915,9 @@ _HANDLERS = {
     "PARAM_REQUEST_READ": Autopilot._on_param_request_read,
     "PARAM_SET": Autopilot._on_param_set,
     "REQUEST_DATA_STREAM": Autopilot._on_request_data_stream,
+    "MISSION_REQUEST_LIST": Autopilot._on_mission_request_list,
+    "TIMESYNC": Autopilot._on_timesync,
+    "RC_CHANNELS_OVERRIDE": Autopilot._on_rc_override,
 }
 
 _BUILDERS = {

@@ -103,7 +103,7 @@ class AutopilotParams:
     offboard_warmup_s: float = param(1.0, unit="s", min=0.0,
                                      doc="PX4: setpoints must have streamed this long")
     disarm_delay_s: float = param(1.0, unit="s", min=0.0, doc="landed to auto-disarm")
-    takeoff_spool_s: float = param(1.0, unit="s", min=0.0, doc="motor spool-up before a take-off climbs")
+    takeoff_spool_s: float = param(1.5, unit="s", min=0.0, doc="motor spool-up before a take-off climbs")
     takeoff_speed: float = param(1.0, unit="m/s", gt=0.0, doc="take-off climb rate")
     rtl_alt_m: float = param(15.0, unit="m", min=0.0, doc="RTL_ALT")
     reboot_gap_s: float = param(2.0, unit="s", min=0.0, doc="heartbeat gap of a reboot")
@@ -176,6 +176,31 @@ MAV_PARAMS: dict[str, tuple[str, str]] = {
     "SIM_SRV_TAU": ("servo", "tau_s"),
     "SIM_GUST_STD": ("wind", "gust_std"),
 }
+
+# Every other number of these sections is a parameter too, under a generated
+# SIM<section letter>_<FIELD> name (e.g. SIMD_SPEED_XY_MAX). Not exposed: what
+# cannot change in flight (physics rate, seeds, identity).
+_NOT_LIVE = {("dynamics", "physics_rate_hz"), ("autopilot", "sysid"), ("autopilot", "compid"),
+             ("wind", "seed"), ("noise", "seed"), ("servo", "update_hz")}
+
+
+def _generated_names() -> dict[str, tuple[str, str]]:
+    taken = set(MAV_PARAMS.values())
+    out = {}
+    defaults = MockConfig()
+    for sec in ("dynamics", "wind", "noise", "servo", "autopilot"):
+        for f in dataclasses.fields(getattr(defaults, sec)):
+            if (sec, f.name) in taken or (sec, f.name) in _NOT_LIVE:
+                continue
+            if f.type not in ("float", "int", float, int):
+                continue
+            name = f"SIM{sec[0].upper()}_{f.name.upper()}"[:16]
+            assert name not in MAV_PARAMS and name not in out, name
+            out[name] = (sec, f.name)
+    return out
+
+
+MAV_PARAMS.update(_generated_names())
 
 # Wire scale of the ArduPilot-unit parameters (value on the wire = SI * scale).
 MAV_SCALE: dict[str, float] = {"ANGLE_MAX": 100.0, "WPNAV_ACCEL": 100.0, "LAND_SPEED": 100.0}

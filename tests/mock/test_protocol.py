@@ -309,3 +309,120 @@ def test_command_int_and_telemetry_contents(make_gcs):
     hp = [m for m in got if m.get_type() == "HOME_POSITION"][-1]
     assert hp.latitude == int(home[0] * 1e7)
     assert [m for m in got if m.get_type() == "SYSTEM_TIME"][-1].time_boot_ms > 0
+
+
+def test_real_readiness_delays_by_default(lockstep_gcs):
+    from sitl_mock.config import load_config
+    gcs = lockstep_gcs(load_config())
+    gcs.set_interval(M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 10)
+    got = gcs.run(19.5)
+    assert not [m for m in got if m.get_type() == "LOCAL_POSITION_NED"]
+    gcs.run(1.0)
+    gcs.send(M.MAVLink_set_mode_message(1, 1, 4))
+    gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    got = gcs.run(0.1)
+    assert acks(got, M.MAV_CMD_COMPONENT_ARM_DISARM) == [M.MAV_RESULT_FAILED]
+    assert [m for m in got if m.get_type() == "LOCAL_POSITION_NED"]
+    gcs.run(27.0 - gcs.link.t)
+    gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert acks(gcs.run(0.1), M.MAV_CMD_COMPONENT_ARM_DISARM) == [M.MAV_RESULT_ACCEPTED]
+
+
+def test_rtl_returns_home_and_lands(make_gcs):
+    gcs, ap = _flying(make_gcs, rtl_alt_m=8.0)
+    _stream(gcs, setpoint(vel=(2.0, 1.0, 0.0)), 5.0)
+    assert math.hypot(*ap.truth().pos_ned[:2]) > 8.0
+    gcs.command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+    assert acks(gcs.run(0.1)) == [M.MAV_RESULT_ACCEPTED]
+    assert ap.mode == "RTL"
+    climbed = False
+    for _ in range(80):
+        gcs.run(0.5)
+        climbed = climbed or -ap.truth().pos_ned[2] > 7.7
+        if not ap.armed:
+            break
+    tr = ap.truth()
+    assert climbed and tr.landed and not ap.armed
+    assert math.hypot(*tr.pos_ned[:2]) < 0.6
+
+
+def test_accel_only_and_body_position(lockstep_gcs):
+    gcs = lockstep_gcs()
+    fly_to(gcs, 5.0)
+    ap = gcs.link.autopilot
+    _stream(gcs, setpoint(acc=(0.5, 0.0, 0.0), mask=0x0C3F), 1.0)
+    assert ap.truth().vel_ned[0] > 0.3
+    _stream(gcs, setpoint(), 4.0)
+    p0 = ap.truth().pos_ned
+    # BODY_NED position at yaw 0: 2 m forward, relative to the vehicle
+    gcs.send(setpoint(pos=(2.0, 0.0, 0.0), mask=0x0DF8, frame=M.MAV_FRAME_BODY_NED))
+    gcs.run(8.0)
+    p1 = ap.truth().pos_ned
+    assert p1[0] - p0[0] == pytest.approx(2.0, abs=0.15) and p1[2] == pytest.approx(p0[2], abs=0.1)
+
+
+def test_position_target_feedback(make_gcs):
+    gcs, ap = _flying(make_gcs)
+    gcs.set_interval(M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, 10)
+    got = gcs.run(1.0, 0.05, each=lambda t: gcs.send(setpoint(vel=(0.5, -0.5, 0.0), yaw_rate=0.1)))
+    fb = [m for m in got if m.get_type() == "POSITION_TARGET_LOCAL_NED"]
+    assert fb and fb[-1].type_mask == 0x05C7 and fb[-1].vx == pytest.approx(0.5)
+    assert fb[-1].vy == pytest.approx(-0.5) and fb[-1].yaw_rate == pytest.approx(0.1)
+    assert fb[-1].coordinate_frame == M.MAV_FRAME_LOCAL_NED
+
+
+def test_disarm_refused_in_flight(make_gcs):
+    gcs, ap = _flying(make_gcs)
+    gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+    assert acks(gcs.run(0.1)) == [M.MAV_RESULT_FAILED]
+    assert ap.armed
+
+
+def test_ground_station_niceties(make_gcs):
+    gcs = make_gcs()
+    gcs.run(0.5)
+    gcs.send(M.MAVLink_mission_request_list_message(1, 1, 0))
+    gcs.send(M.MAVLink_timesync_message(0, 123456789))
+    gcs.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+    got = gcs.run(0.1)
+    mc = [m for m in got if m.get_type() == "MISSION_COUNT"]
+    ts = [m for m in got if m.get_type() == "TIMESYNC"]
+    av = [m for m in got if m.get_type() == "AUTOPILOT_VERSION"]
+    assert mc and mc[0].count == 0 and mc[0].target_system == 255
+    assert ts and ts[0].ts1 == 123456789 and ts[0].tc1 == pytest.approx(0.5e9, rel=0.1)
+    assert av and av[0].capabilities & M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+
+
+def test_every_live_tunable_is_a_parameter(lockstep_gcs):
+    gcs = lockstep_gcs()
+    ap = gcs.link.autopilot
+    gcs.send(M.MAVLink_param_set_message(1, 1, b"SIMN_POS_STD", 0.25, M.MAV_PARAM_TYPE_REAL32))
+    gcs.send(M.MAVLink_param_set_message(1, 1, b"ANGLE_MAX", 2000.0, M.MAV_PARAM_TYPE_REAL32))
+    gcs.run(0.1)
+    assert ap.cfg.noise.pos_std == 0.25 and ap.sensors.p.pos_std == 0.25
+    assert ap.cfg.dynamics.tilt_max_deg == 20.0 and ap.vehicle.inner.tan_tilt == pytest.approx(math.tan(math.radians(20)))
+
+
+def test_rc_override_moves_rcin_passthrough_outputs(make_gcs):
+    gcs = make_gcs()
+    gcs.set_interval(M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, 20)
+    for n, fn in ((9, 59), (10, 60), (11, 61)):                      # SERVOn_FUNCTION = RCINn
+        gcs.send(M.MAVLink_param_set_message(1, 1, f"SERVO{n}_FUNCTION".encode(), fn, M.MAV_PARAM_TYPE_INT16))
+    gcs.command(M.MAV_CMD_DO_SET_SERVO, 12, 1700)                    # unrelated output stays
+    gcs.run(0.2)
+    chans = [0] * 8 + [1300, 1600, 1900] + [0] * 7
+    gcs.send(M.MAVLink_param_set_message(1, 1, b"SYSID_MYGCS", 42, M.MAV_PARAM_TYPE_INT16))
+    gcs.send(M.MAVLink_rc_channels_override_message(1, 1, *chans))
+    got = gcs.run(0.5)
+    sor = [m for m in got if m.get_type() == "SERVO_OUTPUT_RAW"][-1]
+    assert sor.servo9_raw == 0                                       # not from SYSID_MYGCS: ignored
+    gcs.send(M.MAVLink_param_set_message(1, 1, b"SYSID_MYGCS", 255, M.MAV_PARAM_TYPE_INT16))
+    gcs.send(M.MAVLink_rc_channels_override_message(1, 1, *chans))
+    got = gcs.run(1.5)
+    sor = [m for m in got if m.get_type() == "SERVO_OUTPUT_RAW"][-1]
+    assert (sor.servo9_raw, sor.servo10_raw, sor.servo11_raw, sor.servo12_raw) == (1300, 1600, 1900, 1700)
+    gcs.command(M.MAV_CMD_DO_SET_SERVO, 9, 1500)                     # RCIN9 is a free function
+    assert acks(gcs.run(0.1)) == [M.MAV_RESULT_ACCEPTED]
+    got = gcs.run(3.5)                                               # RC_OVERRIDE_TIME lapses
+    sor = [m for m in got if m.get_type() == "SERVO_OUTPUT_RAW"][-1]
+    assert (sor.servo10_raw, sor.servo11_raw, sor.servo12_raw) == (1500, 1500, 1700)
