@@ -200,3 +200,32 @@ def test_heartbeat_loss_failsafe_and_no_blind_resume(proc, mock_server, tmp_path
     late = [m for m in sps if m.time_boot_ms / 1000.0 > t_fs + 0.05]
     assert all((m.vx, m.vy, m.vz, m.yaw_rate) == (0, 0, 0, 0) for m in late)
     assert any(m.get_type() == "COMMAND_LONG" and m.command == 176 and m.param2 == 9 for m in msgs)
+
+
+@pytest.mark.timeout(30)
+def test_link_budget_refusal_exits_2(proc):
+    # 50 Hz setpoints cannot fit a 9600-baud radio: refused before anything is opened or sent
+    p = proc(["fly", "--connect", "/dev/null,9600", "--mission", "short", "--json"])
+    rc, out = p.finish(20)
+    assert rc == 2 and out == ""
+    assert any("refusing to start" in l and "9600 baud" in l for l in p.lines)
+
+
+@pytest.mark.timeout(90)
+def test_sigint_mid_track_stops_holds_and_lands(proc, mock_server, tmp_path):
+    import signal
+    speedup = 10.0
+    srv = mock_server(speedup=speedup)
+    p = proc(["fly", "--connect", f"udpout:127.0.0.1:{srv.port}", "--mission", "short",
+              "--speedup", str(speedup), "--out", str(tmp_path), "--json"])
+    assert p.wait_line("goto_start -> track", 60), "\n".join(p.lines[-20:])
+    time.sleep(0.2)
+    p.p.send_signal(signal.SIGINT)
+    rc, out = p.finish(60)
+    s = one_json(out)
+    assert rc == 1 and s["landed"] and s["failsafes"][0]["reason"] == "SIGINT"
+    assert s["phases"][-2:] == ["failsafe", "done"]
+    sps = [m for m in tlog_messages(tmp_path / "flight.tlog")
+           if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
+    late = [m for m in sps if m.time_boot_ms / 1000.0 > s["failsafes"][0]["time"] + 0.05]
+    assert late and all((m.vx, m.vy, m.vz) == (0, 0, 0) for m in late)   # zero velocity, then LAND
