@@ -10,9 +10,11 @@ Theory of operation. :meth:`Runner.step` is one cycle:
    unexpected disarm, the geofence. Each becomes an event, and the mission
    table (:mod:`companion.mission`) gives the next phase *before* anything
    is sent, so no setpoint leaves after the heartbeat that revoked control;
-4. run the current phase's behaviour (one small method per phase), which
-   returns an :class:`Output` (the setpoint or None, and maybe an event);
-   the tracking behaviour calls the pure controller;
+4. run the current phase's behaviour (:mod:`companion.phases`, one small
+   function per phase), which returns an ``Output`` (the setpoint or None,
+   and maybe an event); the tracking behaviour calls the pure controller;
+   before flying, :mod:`companion.preflight` requests the streams and sets
+   the autopilot's setpoint timeout;
 5. send: the setpoint, the arm commands that are due, our 1 Hz heartbeat;
 6. log the cycle.
 
@@ -42,18 +44,10 @@ from companion.bridge import Encoder, Setpoint
 from companion.commands import CommandTracker
 from companion.estimator import Estimator, VehicleState
 from companion.config import Config
-from companion.control import reference
-from companion.mission import FLYING, MISSION, Event, Phase, Profile, next_phase, profile_for
+from companion.mission import MISSION, Event, Phase, Profile, next_phase, profile_for
+from companion.phases import BEHAVIOURS, COMMANDING, Output
 from companion.rate import percentile
 from companion.vehicle import VehicleView
-
-NAN3 = (math.nan, math.nan, math.nan)
-CMD_ARM = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
-CMD_MODE = mavlink.MAV_CMD_DO_SET_MODE
-CMD_TAKEOFF = mavlink.MAV_CMD_NAV_TAKEOFF
-#: Phases in which we send velocity setpoints (and so watch the mode).
-COMMANDING = (Phase.GOTO_START, Phase.TRACK, Phase.HOLD)
-
 
 @dataclass(frozen=True)
 class Core:
@@ -61,17 +55,6 @@ class Core:
     forward: Callable            # q -> h (ENU, m)
     control: Callable            # (q, h_d, hdot_d, dt) -> ControlOutput (.v, .h, .saturated)
     trajectory: object           # .at(t) -> (h_d, hdot_d), .duration_s, .shifted(offset)
-
-
-@dataclass(frozen=True)
-class Output:
-    setpoint: Setpoint | None
-    event: Event | None = None
-    h_d: tuple = NAN3
-    h: tuple = NAN3
-    e: tuple = NAN3
-    v: tuple = (math.nan,) * 7
-    saturated: bool = False
 
 
 @dataclass(frozen=True)
@@ -271,7 +254,7 @@ class Runner:
                 return [(Event.FAILSAFE, f"telemetry: {est.reason}")]
             return []
         self.no_state_since = None
-        h = self.core.forward(self._q(est.state))
+        h = self.core.forward(self.q_of(est.state))
         for what, point in (("vehicle", est.state.pos_enu), ("end effector", h)):
             why = geofence.outside(point, self.cfg.geofence)
             if why and self.phase is not Phase.TAKEOFF:
@@ -299,256 +282,48 @@ class Runner:
     # --- 4: behaviours ------------------------------------------------------------
 
     def _behave(self, now: float, est) -> Output:
-        return getattr(self, f"_phase_{self.phase.value}")(now, est)
+        return BEHAVIOURS[self.phase](self, now, est)
 
-    def _in_phase(self, now: float) -> float:
+    def in_phase(self, now: float) -> float:
         return now - self.phase_t0
 
-    def _timed_out(self, now: float, limit: float) -> bool:
-        return self._in_phase(now) > limit
-
-    def _phase_connect(self, now, est) -> Output:
-        if self.vehicle.identity is not None:
-            if self.profile is None:
-                return Output(None, Event.GIVE_UP)
-            return Output(None, Event.HEARTBEAT)
-        if self._timed_out(now, self.cfg.failsafe.healthy_timeout_s):
-            self.note(f"no autopilot heartbeat ({self.link.last_error or 'nothing received'})")
-            return Output(None, Event.GIVE_UP)
-        return Output(None)
-
-    def _phase_wait_healthy(self, now, est) -> Output:
-        streams_ok = self._request_streams(now)
-        param_done = self._setpoint_timeout_param(now)
-        if est.state is not None and streams_ok and param_done:
-            return Output(None, Event.HEALTHY)
-        if self._timed_out(now, self.cfg.failsafe.healthy_timeout_s):
-            self.note(f"vehicle not healthy: {est.reason or 'streams missing'}; "
-                      f"{self.vehicle.last_prearm_text()}")
-            return Output(None, Event.GIVE_UP)
-        return Output(None)
-
-    def _phase_set_mode(self, now, est) -> Output:
-        p = self.profile
-        if p.is_control_mode(self.vehicle.mode() or 0):
-            return Output(self._zero("mode ok") if p.prestream_s else None, Event.MODE_OK)
-        sp = self._zero(f"pre-stream for {p.control_mode_name}") if p.prestream_s else None
-        if self._in_phase(now) >= p.prestream_s:
-            self._command(now, CMD_MODE, p.set_mode_params(p.control_mode), retry_refused=True)
-        if self._timed_out(now, self.cfg.failsafe.phase_timeout_s):
-            return Output(None, Event.GIVE_UP)
-        return Output(sp)
-
-    def _phase_arm(self, now, est) -> Output:
-        sp = self._zero("armed, on the ground") if self.profile.prestream_s else None
-        if self.vehicle.armed():
-            return Output(sp, Event.ARMED)
-        fs = self.cfg.failsafe
-        pm = self.pm
-        pm.setdefault("attempts", 1)
-        result = self.commands.result(CMD_ARM)
-        p = self.commands.pending.get(CMD_ARM)
-        if result is not None and result != mavlink.MAV_RESULT_ACCEPTED:
-            if pm.get("noted") != pm["attempts"]:
-                pm["noted"] = pm["attempts"]
-                self.note(f"arming refused (result {result}, attempt {pm['attempts']}) "
-                          f"{self.vehicle.last_prearm_text()}")
-            if pm["attempts"] >= fs.arm_attempts:
-                return Output(None, Event.GIVE_UP)
-            if now - p.last_t >= fs.arm_retry_interval_s:
-                self.commands.forget(CMD_ARM)
-                pm["attempts"] += 1
-        elif (result == mavlink.MAV_RESULT_ACCEPTED and now - p.last_t >= 3.0) or \
-                self.commands.exhausted(CMD_ARM, now):
-            self.commands.forget(CMD_ARM)       # accepted but never armed / never answered
-            pm["attempts"] += 1
-            if pm["attempts"] > fs.arm_attempts:
-                return Output(None, Event.GIVE_UP)
-        msg = self.commands.want(now, CMD_ARM, lambda: self.encoder.command_long(CMD_ARM, (1.0,)))
-        if msg is not None:
-            self.link.send(msg)
-        return Output(sp)
-
-    def _phase_takeoff(self, now, est) -> Output:
-        """MAV_CMD_NAV_TAKEOFF on both autopilots. ArduCopter climbs in GUIDED (no
-        velocity setpoint meanwhile: one would end the take-off); PX4 climbs in
-        AUTO.TAKEOFF, ends in AUTO.LOITER, and OFFBOARD is taken back after a
-        new pre-stream of setpoints."""
-        m, p = self.cfg.mission, self.profile
-        if self._timed_out(now, self.cfg.failsafe.phase_timeout_s):
-            return Output(None, Event.GIVE_UP)
-        self._arm_posture(now)
-        reached = est.state is not None and est.state.pos_enu[2] >= m.takeoff_alt_m - m.takeoff_tolerance_m
-        if reached:
-            if p.is_control_mode(self.vehicle.mode() or 0):
-                return Output(None, Event.AIRBORNE)
-            t0 = self.pm.setdefault("restream_t", now)
-            if now - t0 >= p.prestream_s:
-                self._command(now, CMD_MODE, p.set_mode_params(p.control_mode), retry_refused=True)
-            return Output(self._zero(f"pre-stream for {p.control_mode_name}"))
-        if self.pm.get("restream_t") is not None:
-            return Output(self._zero(f"pre-stream for {p.control_mode_name}"))
-        if p.name == "px4":
-            home = self.vehicle.home_amsl_m
-            if home is None:
-                return Output(None)             # PX4 wants AMSL: wait for GLOBAL_POSITION_INT
-            params = (0, 0, 0, math.nan, math.nan, math.nan, home + m.takeoff_alt_m)
-        else:
-            params = (0, 0, 0, 0, 0, 0, m.takeoff_alt_m)
-        self._command(now, CMD_TAKEOFF, params, retry_refused=True)
-        return Output(None)
-
-    def _phase_goto_start(self, now, est) -> Output:
-        m = self.cfg.mission
-        if est.state is None:
-            return Output(self._zero(f"hold: {est.reason}"))
-        self._arm_posture(now)
-        q = self._q(est.state)
-        h = self.core.forward(q)
-        h_d = self.trajectory.at(0.0)[0]
-        err = tuple(a - b for a, b in zip(h_d, h))
-        dist = math.sqrt(sum(x * x for x in err))
-        speed = math.sqrt(sum(x * x for x in est.state.vel_enu))
-        if dist < m.goto_tolerance_m and speed < 0.1:
-            if now - self.pm.setdefault("near_t", now) >= 0.5:
-                return Output(self._zero("at start"), Event.AT_START, h_d, h, err)
-        else:
-            self.pm.pop("near_t", None)
-        if self._timed_out(now, self.cfg.failsafe.phase_timeout_s):
-            return Output(self._zero("go-to-start timed out"), Event.GIVE_UP, h_d, h, err)
-        gain = m.goto_gain * min(1.0, m.goto_speed_mps / max(m.goto_gain * dist, 1e-9))
-        vel = tuple(gain * x for x in err)
-        return Output(Setpoint.from_enu(vel, 0.0, est.state.yaw_enu, "goto start"), None, h_d, h, err)
+    def timed_out(self, now: float, limit: float) -> bool:
+        return self.in_phase(now) > limit
 
     def _enter_track(self, now: float) -> None:
         self.pm["t0"] = now
         if self.shift_trajectory or self.service:
             est = self.estimator.estimate(now)
             if est.state is not None:
-                h = self.core.forward(self._q(est.state))
+                h = self.core.forward(self.q_of(est.state))
                 start = self.core.trajectory.at(0.0)[0]
                 self.trajectory = self.core.trajectory.shifted(tuple(a - b for a, b in zip(h, start)))
 
-    def _track_duration(self) -> float:
+    def track_duration(self) -> float:
         return self.cfg.mission.duration_s or self.trajectory.duration_s
-
-    def _phase_track(self, now, est) -> Output:
-        m = self.cfg.mission
-        t = now - self.pm["t0"]
-        if t >= self._track_duration():
-            self.tally.tracked_to_end = True
-            return Output(self._zero("trajectory done"), Event.TRACK_DONE)
-        if est.state is None:
-            return Output(self._zero(f"hold: {est.reason}"))
-        dt = self._dt()
-        q = self._q(est.state)
-        # Lead compensation (gains.t_lead_s) is in the feedforward only: the
-        # error is always against h_d(t).
-        h_ref, hdot_c = reference(self.trajectory, t, self.cfg.gains.t_lead_s)
-        out = self.core.control(q, h_ref, hdot_c, dt)
-        v = tuple(float(x) for x in out.v)
-        h = tuple(float(x) for x in out.h)
-        if not all(math.isfinite(x) for x in v + h):
-            return Output(self._zero("hold: controller output not finite"))
-        e = tuple(a - b for a, b in zip(h_ref, h))
-        err = math.sqrt(sum(x * x for x in e))
-        if t >= m.settle_s:
-            self.tally.errors_m.append(err)
-        self.tally.final_error_m = err
-        self.tally.track.append((t, h_ref, h, q, e))
-        self.q_arm = servo.integrate(self.q_arm, v[4:7], dt, self.cfg.servos.joints)
-        return Output(Setpoint(v[0:3], v[3], "track"), None, h_ref, h, e, v, bool(out.saturated))
-
-    def _phase_hold(self, now, est) -> Output:
-        if not self.service and self._in_phase(now) >= self.cfg.mission.hold_s:
-            return Output(self._zero("hold done"), Event.HOLD_DONE)
-        return Output(self._zero("hold"))
-
-    def _phase_land(self, now, est) -> Output:
-        if self._landed(now):
-            return Output(None, Event.LANDED)
-        action = "rtl" if self.cfg.mission.end_action == "rtl" else "land"
-        self._command(now, CMD_MODE, self.profile.set_mode_params(self.profile.modes[action]),
-                      retry_refused=True)
-        if self._timed_out(now, self.cfg.failsafe.phase_timeout_s * 2):
-            return Output(None, Event.GIVE_UP)
-        return Output(None)
-
-    def _phase_failsafe(self, now, est) -> Output:
-        pm = self.pm
-        reason = pm.get("reason", "")
-        if self.service:
-            # Stop motion, then wait for the pilot to take control back (MODE_LOST).
-            left = pm.setdefault("zero_left", self.cfg.failsafe.zero_velocity_cycles)
-            if left > 0 and pm.get("was_commanding"):
-                pm["zero_left"] = left - 1
-                return Output(self._zero(f"failsafe: {reason}"))
-            return Output(None)
-        if self._landed(now) and not self.hb_lost:
-            return Output(None, Event.LANDED)
-        if self._timed_out(now, self.cfg.failsafe.phase_timeout_s * 3):
-            return Output(None, Event.GIVE_UP)
-        if reason.startswith("mode changed"):
-            return Output(None)                 # the pilot has it: send nothing
-        left = pm.setdefault("zero_left", self.cfg.failsafe.zero_velocity_cycles
-                             if pm.get("was_commanding") else 0)
-        if left > 0:
-            pm["zero_left"] = left - 1
-            return Output(self._zero(f"failsafe: {reason}"))
-        if self.hb_lost or self.profile is None:
-            return Output(None)
-        action = self.cfg.failsafe.action
-        if action == "hold" and self._in_phase(now) < self.cfg.failsafe.phase_timeout_s \
-                and self.profile.is_control_mode(self.vehicle.mode() or 0):
-            return Output(self._zero(f"failsafe hold: {reason}"))
-        if self.vehicle.armed():
-            mode = self.profile.modes["rtl" if action == "rtl" else "land"]
-            if (self.vehicle.mode() or 0) != mode:
-                self._command(now, CMD_MODE, self.profile.set_mode_params(mode), retry_refused=True)
-        return Output(None)
-
-    def _phase_idle(self, now, est) -> Output:
-        """Service: wait for the pilot to switch *to* GUIDED/OFFBOARD (an edge, so a
-        restarted service does not grab a vehicle that was left in GUIDED) with
-        the vehicle armed and in the air (never fight a take-off)."""
-        mode = self.vehicle.mode()
-        in_control = self.profile is not None and mode is not None and self.profile.is_control_mode(mode)
-        if not in_control:
-            self.pm["seen_other_mode"] = True
-            return Output(None)
-        if self.pm.get("seen_other_mode") and self.vehicle.armed() and self.vehicle.in_air() \
-                and est.state is not None and not self.hb_lost:
-            return Output(None, Event.MODE_GAINED)
-        return Output(None)
-
-    def _phase_done(self, now, est) -> Output:
-        if self.pm.get("was_commanding") and not self.pm.get("zero_sent"):
-            self.pm["zero_sent"] = True
-            return Output(self._zero(f"stopping: {self.pm.get('reason', '')}"))
-        return Output(None)
 
     # --- helpers of the behaviours ------------------------------------------------
 
-    def _q(self, s: VehicleState) -> tuple:
+    def q_of(self, s: VehicleState) -> tuple:
         return (*s.pos_enu, s.yaw_enu, *self.q_arm)
 
-    def _dt(self) -> float:
+    def control_dt(self) -> float:
         period = 1.0 / self.cfg.rate.control_hz
         p = self.last_period_s
         return period if not math.isfinite(p) else min(max(p, 0.5 * period), 2.0 * period)
 
-    def _zero(self, reason: str) -> Setpoint:
+    def zero(self, reason: str) -> Setpoint:
         return Setpoint.zero(reason)
 
-    def _landed(self, now: float) -> bool:
+    def landed(self, now: float) -> bool:
         if self.vehicle.heartbeat is None or self.vehicle.heartbeat_age(now) > 1.0:
             return False
         return not self.vehicle.armed()
 
-    def _arm_posture(self, now: float) -> None:
+    def hold_arm_posture(self, now: float) -> None:
         self.q_arm = servo.clamp_posture(self.cfg.mission.arm_posture_rad, self.cfg.servos.joints)
 
-    def _command(self, now: float, command: int, params, retry_refused: bool = False) -> None:
+    def command(self, now: float, command: int, params, retry_refused: bool = False) -> None:
         """Send ``command`` until acknowledged; resend a refused one after the retry period."""
         if retry_refused:
             result = self.commands.result(command)
@@ -565,56 +340,6 @@ class Runner:
                                  tag=tuple(params))
         if msg is not None:
             self.link.send(msg)
-
-    def _request_streams(self, now: float) -> bool:
-        """Ask for the telemetry with SET_MESSAGE_INTERVAL until it arrives at rate."""
-        r = self.cfg.rate
-        ok = (self.vehicle.position_rate_hz(now) >= 0.5 * r.telemetry_hz
-              and self.vehicle.attitude_rate_hz(now) >= 0.5 * r.telemetry_hz)
-        if ok:
-            return True
-        if now - self.setup["streams_t"] >= 2.0:
-            self.setup["streams_t"] = now
-            self.setup["streams_tries"] += 1
-            wanted = {"LOCAL_POSITION_NED": r.telemetry_hz, "ATTITUDE": r.telemetry_hz,
-                      "EXTENDED_SYS_STATE": 2.0, "GLOBAL_POSITION_INT": 2.0}
-            if r.servo_output_hz > 0:
-                wanted["SERVO_OUTPUT_RAW"] = r.servo_output_hz
-            for name, hz in wanted.items():
-                self.link.send(self.encoder.set_message_interval(bridge.MSG_IDS[name], hz))
-        return False
-
-    def _setpoint_timeout_param(self, now: float) -> bool:
-        """Read GUID_TIMEOUT / COM_OF_LOSS_T, shorten it if configured; True when settled."""
-        s, fs = self.setup, self.cfg.failsafe
-        name = self.profile.timeout_param
-        if s["param"] == "done":
-            return True
-        value = self.vehicle.params.get(name)
-        tp = self.tally.timeout_param
-        tp.setdefault("name", name)
-        if value is not None and "found" not in tp:
-            tp["found"] = value
-            self.note(f"{name} is {value:g} s")
-        if value is not None and (not fs.set_setpoint_timeout or
-                                  abs(value - fs.setpoint_timeout_s) < 1e-3):
-            if fs.set_setpoint_timeout:
-                tp["set"] = value
-                if abs(tp["found"] - value) > 1e-3:
-                    self.note(f"{name} set to {value:g} s")
-            s["param"] = "done"
-            return True
-        if s["param_tries"] >= 5 and now - s["param_t"] >= 1.0:
-            self.note(f"could not {'set' if value is not None else 'read'} {name}; continuing")
-            s["param"] = "done"
-            return True
-        if now - s["param_t"] >= 1.0:
-            s["param_t"], s["param_tries"] = now, s["param_tries"] + 1
-            if value is None:
-                self.link.send(self.encoder.param_request(name))
-            else:
-                self.link.send(self.encoder.param_set(name, fs.setpoint_timeout_s))
-        return False
 
     # --- 5: send ---------------------------------------------------------------------
 
@@ -686,7 +411,7 @@ class Runner:
     def summary(self) -> dict:
         errs = self.tally.errors_m
         elapsed = max(self.clock.now() - self.t_start, 1e-9)
-        landed = self.phase is Phase.DONE and self._landed(self.clock.now())
+        landed = self.phase is Phase.DONE and self.landed(self.clock.now())
         periods = self.periods
         return {
             "rms_error_m": math.sqrt(sum(e * e for e in errs) / len(errs)) if errs else None,

@@ -160,7 +160,7 @@ def test_service_waits_for_guided_tracks_and_yields():
     assert runner.phase.value == "idle" and not ap.setpoints
     ap.mode = 4
     fly_until(clock, ap, runner, "track", clock.now() + 5)
-    start_h = runner.core.forward(runner._q(runner.estimator.estimate(clock.now()).state))
+    start_h = runner.core.forward(runner.q_of(runner.estimator.estimate(clock.now()).state))
     assert runner.trajectory.at(0.0)[0] == pytest.approx(start_h, abs=0.05)   # from where it is
     cycle(clock, ap, runner, 100)
     assert len(ap.setpoints) > 90
