@@ -155,13 +155,10 @@ class Link:
         self._last_open_try = self.clock.now()   # wait an interval before reopening
 
     def poll_reconnect(self) -> None:
+        """Reopen a dropped link, at most once per ``reconnect_interval_s`` (clock time)."""
         if self.conn is None and not self._closed and \
-                self.clock.now() - self._last_open_try >= self.reconnect_interval_s * self._scale():
+                self.clock.now() - self._last_open_try >= self.reconnect_interval_s:
             self.open()
-
-    def _scale(self) -> float:
-        # reconnect_interval_s is wall time; clock readings may be scaled.
-        return getattr(self.clock, "speedup", 1.0) if getattr(self.clock, "speedup", 1.0) != float("inf") else 1.0
 
     def close(self) -> None:
         if self.conn is not None:

@@ -116,6 +116,7 @@ class Runner:
         self.no_state_since: float | None = None
         self.hb_lost = False
         self.last_output = Output(None)
+        self._link_seen = (0, 0)
         self.setup = {"streams_t": -math.inf, "streams_tries": 0, "param": "read",
                       "param_t": -math.inf, "param_tries": 0}
 
@@ -165,7 +166,9 @@ class Runner:
         self.last_cycle_t = now
 
     def _receive(self, now: float) -> None:
-        for msg, t in self.link.drain():
+        msgs = self.link.drain()
+        self._note_link_changes()
+        for msg, t in msgs:
             record = bridge.decode(msg, t)
             if record is None:
                 continue
@@ -183,6 +186,15 @@ class Runner:
                 self.note(f"autopilot: {record.text}")
             elif isinstance(record, bridge.ServoOutputs):
                 self._check_servos(record)
+
+    def _note_link_changes(self) -> None:
+        st = self.link.stats
+        seen = self._link_seen
+        if st.drops != seen[0]:
+            self.note(f"link dropped: {self.link.last_error}")
+        if st.opens != seen[1] and seen[1] > 0:
+            self.note("link reopened")
+        self._link_seen = (st.drops, st.opens)
 
     def _bind_autopilot(self) -> None:
         ident = self.vehicle.identity

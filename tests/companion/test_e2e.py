@@ -229,3 +229,23 @@ def test_sigint_mid_track_stops_holds_and_lands(proc, mock_server, tmp_path):
            if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
     late = [m for m in sps if m.time_boot_ms / 1000.0 > s["failsafes"][0]["time"] + 0.05]
     assert late and all((m.vx, m.vy, m.vz) == (0, 0, 0) for m in late)   # zero velocity, then LAND
+
+
+@pytest.mark.timeout(90)
+def test_tcp_like_sitl_5760_with_a_dropped_connection(proc, mock_server, tmp_path):
+    """The SITL path (tcp:HOST:PORT): the connection dropped mid-track is reopened;
+    the telemetry gap is a failsafe, and after the reconnect the vehicle lands."""
+    import socket as so
+    speedup = 10.0
+    srv = mock_server(speedup=speedup, endpoints=("tcpin:127.0.0.1:0",))
+    p = proc(["fly", "--connect", f"tcp:127.0.0.1:{srv.port}", "--mission", "short",
+              "--speedup", str(speedup), "--out", str(tmp_path), "--json"])
+    assert p.wait_line("goto_start -> track", 60), "\n".join(p.lines[-20:])
+    time.sleep(0.2)
+    with srv.lock:
+        srv.endpoints[0].tcp_client.shutdown(so.SHUT_RDWR)
+    rc, out = p.finish(60)
+    s = one_json(out)
+    assert any("link dropped" in l for l in p.lines) and any("link reopened" in l for l in p.lines)
+    assert rc == 1 and s["landed"] and s["failsafes"][0]["phase"] == "track"
+    assert s["phases"][-2:] == ["failsafe", "done"]
