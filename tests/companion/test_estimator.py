@@ -1,5 +1,7 @@
 import math
 
+import pytest
+
 from companion.bridge import Attitude, LocalPosition
 from companion.estimator import Estimator
 
@@ -13,7 +15,7 @@ def att(t, yaw=0.3):
 
 
 def test_fresh_state():
-    e = Estimator(0.5)
+    e = Estimator(0.5, predict=False)
     e.update(pos(1.0)); e.update(att(1.1))
     est = e.estimate(1.2)
     assert est.state is not None and est.state.pos_enu == (1.0, 2.0, 3.0)
@@ -68,3 +70,23 @@ def test_reboot_timestamps_are_accepted():
     assert e.position.pos_enu == (1.0, 2.0, 3.0)
     e.update(LocalPosition(103.0, 500, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))      # rebooted
     assert e.position.time_boot_ms == 500
+
+
+def test_prediction_to_now():
+    e = Estimator(0.5)
+    e.update(LocalPosition(1.0, 1000, (1.0, 2.0, 3.0), (0.5, 0.0, -1.0)))
+    e.update(Attitude(1.01, 1010, 0.0, 0.0, 0.3, 0.2))
+    s = e.estimate(1.03).state
+    assert s.pos_enu == pytest.approx((1.015, 2.0, 2.97))
+    assert s.yaw_enu == pytest.approx(0.304)
+
+
+def test_sample_times_ignore_arrival_jitter():
+    from companion.estimator import SampleClock
+    c = SampleClock(drift=0.0)
+    # samples every 20 ms, arriving 5..25 ms late in bursts
+    arrivals = [(k * 0.02 + 0.005 + (0.02 if k % 3 == 1 else 0.0), 100_000 + k * 20) for k in range(30)]
+    times = [c.sample_time(a, ms) for a, ms in arrivals]
+    assert times[-1] - times[-2] == pytest.approx(0.02)
+    assert all(t <= a + 1e-12 for t, (a, _ms) in zip(times, arrivals))
+    assert c.sample_time(10.0, 100) == pytest.approx(10.0)       # a reboot (100 s -> 0.1 s) restarts it
