@@ -10,8 +10,8 @@ import time
 
 import pytest
 from pymavlink import mavutil
+from tests.companion.helpers import proc, mock_server  # noqa: F401 (fixtures)
 
-from tests.companion.conftest import ROOT
 
 PHASES = ["connect", "wait_healthy", "set_mode", "arm", "takeoff", "goto_start", "track",
           "hold", "land", "done"]

@@ -9,6 +9,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion.clock import MonotonicClock
 from companion.link import Endpoint, Link, LinkConfigError, parse_url
+from tests.companion.helpers import free_udp_port  # noqa: F401 (fixtures)
 
 
 def test_parse_url():

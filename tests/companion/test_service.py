@@ -13,6 +13,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from companion.bridge import Encoder, heartbeat_message
 from companion.clock import MonotonicClock
 from companion.link import Link, parse_url
+from tests.companion.helpers import proc, mock_server  # noqa: F401 (fixtures)
 
 
 def recv_until(sock, want: bytes, timeout: float) -> list[bytes]:

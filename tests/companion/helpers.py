@@ -1,4 +1,9 @@
-"""Fixtures for the companion tests. Sockets only on 127.0.0.1."""
+"""Fixtures and helpers for the companion tests. Sockets only on 127.0.0.1.
+
+Not a conftest.py on purpose: several test folders share this tree, and a
+second module named ``conftest`` would shadow the mock tests' own
+(``from conftest import ...``). Test modules import the fixtures they use.
+"""
 
 from __future__ import annotations
 
@@ -6,18 +11,6 @@ import socket
 
 import pytest
 
-from companion.clock import ManualClock
-from companion.flight_config import ServoConfig
-
-
-@pytest.fixture
-def clock():
-    return ManualClock()
-
-
-@pytest.fixture
-def servo_cfg():
-    return ServoConfig()
 
 
 @pytest.fixture
