@@ -87,7 +87,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.sim:
             from companion.simlaunch import start_sim
-            sim = start_sim(profile=args.profile or "ardupilot", speedup=args.speedup)
+            flavour = cfg.profile.autopilot if cfg.profile.autopilot != "auto" else "ardupilot"
+            sim = start_sim(profile=flavour, speedup=args.speedup)
             endpoint = parse_url(sim.url)
         verdict = app.check_budget(cfg, endpoint)
         app.stderr_note(0.0, f"link budget: {verdict.message}")
