@@ -54,9 +54,10 @@ def lockstep_flight(seconds: float = 60.0, physics_rate_hz: float = 400.0) -> di
             "msgs": link.vehicle.tx_msgs, "status": link.vehicle.status()}
 
 
-def bench_figures() -> dict:
-    """``mock_realtime_factor``: simulated s per wall s (lockstep, 60 s, 400 Hz, full telemetry)."""
-    r = lockstep_flight(60.0, 400.0)
+def bench_figures(quick: bool = False) -> dict:
+    """``mock_realtime_factor``: simulated s per wall s (lockstep, 60 s, 400 Hz, full telemetry);
+    ``quick`` flies 20 s instead."""
+    r = lockstep_flight(20.0 if quick else 60.0, 400.0)
     return {
         "mock_realtime_factor": r["sim_s"] / r["wall_s"],
         "mock_physics_rate_hz": 400.0,
