@@ -13,8 +13,11 @@ from companion.params import markdown_table
 
 # (title, module, section class, key prefix in its file, file it lives in)
 SECTIONS = [
-    ("Controller, arm, trajectory and offline simulation", "companion.config", "Config", "",
-     "`config/default.toml`, missions in `config/missions/`"),
+    ("The companion: arm, limits, gains, trajectory, offline simulation, link, loop, failsafes, "
+     "geofence, servos, mission", "companion.config", "Config", "",
+     "`config/default.toml`; missions in `config/missions/` name it as their `base`"),
+    ("The mock autopilot", "sitl_mock.config", "MockConfig", "",
+     "`config/mock.toml` (`amm sitl --config FILE`)"),
 ]
 
 

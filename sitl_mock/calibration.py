@@ -245,11 +245,18 @@ def step_figures(cfg=None) -> dict[str, float]:
     return fig
 
 
+# The copy of ArduCopter SITL's recording that ships with the tests (source tree).
+DEFAULT_RECORDING = Path(__file__).resolve().parents[1] / "tests" / "data" / "arducopter_sitl_steps.csv"
+
+
 def main(argv: list[str] | None = None) -> int:
     """python -m sitl_mock.calibration [recording.csv]: print the fit figures."""
     import sys
     args = sys.argv[1:] if argv is None else argv
-    path = args[0] if args else "/work/shared/data/arducopter_sitl_steps.csv"
+    if not args and not DEFAULT_RECORDING.exists():
+        print("usage: python -m sitl_mock.calibration RECORDING.csv", file=sys.stderr)
+        return 2
+    path = args[0] if args else DEFAULT_RECORDING
     rec = load_recording(path)
     s = score(rec, replay_mavlink(rec))
     print("RMS(mock-real)/RMS(cmd) over MAVLink:", {k: round(v, 3) for k, v in s.items()})

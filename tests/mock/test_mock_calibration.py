@@ -9,9 +9,9 @@ import pytest
 from sitl_mock.calibration import load_recording, replay_mavlink, score, step_figures
 from sitl_mock.config import MockConfig, with_changes
 
-REC = Path("/work/shared/data/arducopter_sitl_steps.csv")
-pytestmark = [pytest.mark.timeout(60),
-              pytest.mark.skipif(not REC.exists(), reason="shared recording not present")]
+# A copy of shared/data's recording ships with the tests, so this never skips.
+REC = Path(__file__).resolve().parents[1] / "data" / "arducopter_sitl_steps.csv"
+pytestmark = [pytest.mark.timeout(60)]
 
 
 def test_velocity_responses_match_recording():
