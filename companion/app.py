@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import signal
 import sys
+import time
 from pathlib import Path
 
 from companion import budget, kinematics
@@ -22,6 +23,7 @@ from companion.link import Endpoint
 from companion.params import ConfigError
 from companion.rate import RateScheduler
 from companion.runner import Core
+from companion.signing import SigningKeyError, SigningSession
 from companion.trajectories import make_trajectory
 
 
@@ -56,6 +58,24 @@ def check_fence(cfg: Config, core: Core, duration_s: float, shifted: bool) -> No
     if hit:
         raise ConfigError(cfg.source, "geofence",
                           f"the trajectory leaves the fence at t = {hit[0]:.1f} s: {hit[1]}")
+
+
+def open_signing(cfg: Config) -> SigningSession | None:
+    """The signing key and timestamp store, before anything is sent; ConfigError if unusable.
+
+    The error names the configuration file, the key (``signing.key_file``)
+    and the key file itself with what is wrong with it.
+    """
+    try:
+        return SigningSession.open(cfg.signing, time.time())
+    except SigningKeyError as err:
+        key = "signing.key_file" if err.path == cfg.signing.key_file else "signing.timestamp_file"
+        raise ConfigError(cfg.source, key, f"{err.path}: {err.problem}") from None
+
+
+def signing_overrides(key_file: str | None) -> dict:
+    """``--signing-key FILE``: signing on with that key (over the file's [signing])."""
+    return {"signing": {"enabled": True, "key_file": key_file}} if key_file else {}
 
 
 def measured_sizes() -> budget.WireSizes:

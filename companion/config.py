@@ -20,6 +20,7 @@ from companion.flight_config import (FailsafeConfig, GeofenceConfig, LinkConfig,
                                      ProfileConfig, RateConfig, ServoConfig)
 from companion.kinematics import ArmGeometry
 from companion.params import ConfigError, Invalid, build, param
+from companion.signing import SigningConfig
 from companion.tomlfile import read_toml, resolve
 
 TRAJECTORY_NAMES = ("saddle", "hover", "circle", "lemniscate", "waypoints")
@@ -197,6 +198,7 @@ class Config:
     geofence: GeofenceConfig = param(GeofenceConfig())
     servos: ServoConfig = param(ServoConfig())
     mission: MissionConfig = param(MissionConfig())
+    signing: SigningConfig = param(SigningConfig())
     source: str = field(default="<defaults>", compare=False, metadata={"internal": True})
 
 

@@ -41,6 +41,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="amm-flight", metavar="DIR", help="logs and plots go here")
     p.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
     p.add_argument("--baud", type=int, help="serial baud rate (default: link.baud)")
+    p.add_argument("--signing-key", metavar="FILE",
+                   help="sign with this 32-byte key file (mode 600); same as [signing] enabled + key_file")
     return p
 
 
@@ -66,6 +68,7 @@ def load(args):
         overrides["link"] = {"url": args.connect}
     if args.baud:
         overrides.setdefault("link", {})["baud"] = args.baud
+    overrides.update(app.signing_overrides(args.signing_key))
     return load_config(f"missions/{args.mission}" if "/" not in args.mission
                        and not Path(args.mission).exists() else args.mission, overrides or None)
 
@@ -80,6 +83,7 @@ def main(argv: list[str] | None = None) -> int:
         duration = app.track_duration(cfg, core)
         app.check_fence(cfg, core, duration, cfg.mission.shift_to_start)
         endpoint = parse_url(cfg.link.url, cfg.link.baud) if not args.sim else None
+        signing = app.open_signing(cfg)
     except (ConfigError, LinkConfigError) as err:
         print(f"amm fly: {err}", file=sys.stderr)
         return 2
@@ -88,27 +92,28 @@ def main(argv: list[str] | None = None) -> int:
         if args.sim:
             from companion.simlaunch import start_sim
             flavour = cfg.profile.autopilot if cfg.profile.autopilot != "auto" else "ardupilot"
-            sim = start_sim(profile=flavour, speedup=args.speedup)
+            sim = start_sim(profile=flavour, speedup=args.speedup,
+                            signing_key=cfg.signing.key_file if signing else None)
             endpoint = parse_url(sim.url)
         verdict = app.check_budget(cfg, endpoint)
         app.stderr_note(0.0, f"link budget: {verdict.message}")
         if verdict.level == "refuse":
             print(f"amm fly: refusing to start: {verdict.message}", file=sys.stderr)
             return 2
-        return fly(cfg, core, endpoint, args, duration)
+        return fly(cfg, core, endpoint, args, duration, signing)
     finally:
         if sim is not None:
             sim.stop()
 
 
-def fly(cfg, core, endpoint, args, duration: float) -> int:
+def fly(cfg, core, endpoint, args, duration: float, signing=None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     clock = app.make_clock(args.speedup)
     tlog = TlogWriter(out / "flight.tlog")
     csv = CycleCsv(out / "cycles.csv")
     link = Link(endpoint, clock, source_component=cfg.link.source_component,
-                reconnect_interval_s=cfg.link.reconnect_interval_s, tlog=tlog)
+                reconnect_interval_s=cfg.link.reconnect_interval_s, tlog=tlog, signing=signing)
     runner = Runner(cfg, core, link, clock, logs=csv, on_note=app.stderr_note)
     progress = Progress(cfg.rate.status_print_hz)
     old = app.install_signals(runner)

@@ -92,7 +92,8 @@ class LinkStats:
     msgs_sent: int = 0
     bytes_received: int = 0
     msgs_received: int = 0
-    bad_frames: int = 0
+    bad_frames: int = 0           # CRC errors, garbage, truncated frames
+    unsigned_rejected: int = 0    # signing on: unsigned (outside the policy), wrong key, replayed
     send_failures: int = 0
     opens: int = 0
     drops: int = 0
@@ -103,7 +104,7 @@ class Link:
 
     def __init__(self, endpoint: Endpoint, clock: Clock, *, source_system: int = 1,
                  source_component: int = 191, reconnect_interval_s: float = 1.0,
-                 tlog=None) -> None:
+                 tlog=None, signing=None) -> None:
         self.endpoint = endpoint
         self.clock = clock
         self.reconnect_interval_s = reconnect_interval_s
@@ -111,6 +112,9 @@ class Link:
         self.stats = LinkStats()
         self.mav = mavlink.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
         self.mav.robust_parsing = True
+        self.signing = signing           # companion.signing.SigningSession or None
+        if signing is not None:
+            signing.attach(self.mav)
         self.conn = None
         self.last_error = ""
         self._closed = False
@@ -161,6 +165,8 @@ class Link:
             self.open()
 
     def close(self) -> None:
+        if self.signing is not None and not self._closed:
+            self.signing.close()
         if self.conn is not None:
             try:
                 self.conn.close()
@@ -193,6 +199,9 @@ class Link:
     def drain(self, max_bytes: int = 1 << 16) -> list:
         """Every complete message waiting now, as (msg, clock time) pairs."""
         self.poll_reconnect()
+        if self.signing is not None:
+            now = self.clock.now()
+            self.signing.tick(self.clock.unix_time(now), now)
         out = []
         got = 0
         while self.conn is not None and got < max_bytes:
@@ -209,7 +218,10 @@ class Link:
             self.stats.bytes_received += len(data)
             for msg in self.mav.parse_buffer(data) or ():
                 if msg.get_type() == "BAD_DATA":
-                    self.stats.bad_frames += 1
+                    if getattr(msg, "reason", "") == "Invalid signature":
+                        self.stats.unsigned_rejected += 1
+                    else:
+                        self.stats.bad_frames += 1
                     continue
                 self.stats.msgs_received += 1
                 if self.tlog is not None:

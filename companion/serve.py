@@ -37,6 +37,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--speedup", type=float, default=1.0, help="clock speed-up (tests against a fast mock)")
     p.add_argument("--out", metavar="DIR",
                    help="write DIR/<UTC start time>/flight.tlog and cycles.csv")
+    p.add_argument("--signing-key", metavar="FILE",
+                   help="sign with this 32-byte key file (mode 600); same as [signing] enabled + key_file")
     return p
 
 
@@ -65,13 +67,15 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exc:
         return int(exc.code or 0)
     try:
-        overrides = {"link": {"url": args.connect}} if args.connect else None
-        cfg = load_config(args.config, overrides)
+        overrides = {"link": {"url": args.connect}} if args.connect else {}
+        overrides.update(app.signing_overrides(args.signing_key))
+        cfg = load_config(args.config, overrides or None)
         core = app.make_core(cfg)
         app.track_duration(cfg, core)
         endpoint = parse_url(cfg.link.url, cfg.link.baud)
         if not args.speedup > 0:
             raise LinkConfigError("--speedup must be > 0")
+        signing = app.open_signing(cfg)
     except (ConfigError, LinkConfigError) as err:
         print(f"amm serve: {err}", file=sys.stderr)
         return 2
@@ -80,10 +84,10 @@ def main(argv: list[str] | None = None) -> int:
     if verdict.level == "refuse":
         print(f"amm serve: refusing to start: {verdict.message}", file=sys.stderr)
         return 2
-    return serve(cfg, core, endpoint, args)
+    return serve(cfg, core, endpoint, args, signing)
 
 
-def serve(cfg, core, endpoint, args) -> int:
+def serve(cfg, core, endpoint, args, signing=None) -> int:
     clock = app.make_clock(args.speedup)
     notifier = Notifier()
     tlog = csv = None
@@ -93,7 +97,7 @@ def serve(cfg, core, endpoint, args) -> int:
         out.mkdir(parents=True, exist_ok=True)
         tlog, csv = TlogWriter(out / "flight.tlog"), CycleCsv(out / "cycles.csv")
     link = Link(endpoint, clock, source_component=cfg.link.source_component,
-                reconnect_interval_s=cfg.link.reconnect_interval_s, tlog=tlog)
+                reconnect_interval_s=cfg.link.reconnect_interval_s, tlog=tlog, signing=signing)
     runner = Runner(cfg, core, link, clock, table=SERVICE, logs=csv, on_note=app.stderr_note)
     interval = notifier.watchdog_interval_s() or 1.0
     old = app.install_signals(runner, ("SIGTERM", "SIGINT"))

@@ -27,7 +27,7 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from companion.params import param
+from companion.params import Invalid, param
 
 EPOCH_2015_UNIX_S = 1420070400
 TICKS_PER_S = 100_000           # MAVLink signing timestamps are in 10 us units
@@ -46,6 +46,7 @@ class SigningKeyError(ValueError):
 
     def __init__(self, path: str | Path, problem: str) -> None:
         self.path = str(path)
+        self.problem = problem
         super().__init__(f"{path}: {problem}")
 
 
@@ -56,6 +57,10 @@ class SigningConfig:
     timestamp_file: str = param("", doc="where the last signing timestamp is kept across restarts "
                                         "(default: key_file + '.timestamp')")
     link_id: int = param(0, min=0, max=255, doc="signing link id of this end")
+
+    def __post_init__(self) -> None:
+        if self.enabled and not self.key_file:
+            raise Invalid("key_file", "signing is enabled but no key file is named")
 
 
 def load_key(path: str | Path) -> bytes:
@@ -176,3 +181,60 @@ def apply_signing(mav, key: bytes, flavour: str, initial_timestamp: int, link_id
 
 def timestamp_path(cfg: SigningConfig) -> Path:
     return Path(cfg.timestamp_file or (cfg.key_file + ".timestamp"))
+
+
+class SigningSession:
+    """One run's signing at our end: the key, the timestamp and where it is kept.
+
+    The edge of the program opens it (file I/O) before anything is sent;
+    the link attaches it to its ``MAVLink`` object and calls :meth:`tick`
+    from its loop (clock times as arguments) and :meth:`close` at exit.
+    """
+
+    def __init__(self, key: bytes, store: TimestampStore, initial_timestamp: int,
+                 link_id: int = 0, flavour: str = "companion") -> None:
+        self.key = key
+        self.store = store
+        self.initial_timestamp = initial_timestamp
+        self.link_id = link_id
+        self.flavour = flavour
+        self.mav = None
+
+    @classmethod
+    def open(cls, cfg: SigningConfig, unix_now_s: float) -> "SigningSession | None":
+        """None when signing is off; SigningKeyError (names the file) when unusable."""
+        if not cfg.enabled:
+            return None
+        key = load_key(cfg.key_file)
+        store = TimestampStore(timestamp_path(cfg))
+        initial = store.initial(unix_now_s)
+        try:
+            store.save(initial)          # a crash from here on still restarts after it
+        except OSError as err:
+            raise SigningKeyError(store.path, f"cannot write the signing timestamp: {err.strerror}") from None
+        return cls(key, store, initial, cfg.link_id)
+
+    def attach(self, mav) -> None:
+        apply_signing(mav, self.key, self.flavour, self.initial_timestamp, self.link_id)
+        self.mav = mav
+
+    def tick(self, unix_now_s: float, monotonic_s: float) -> None:
+        """Keep up with the wall clock (never back) and save every SAVE_EVERY_S."""
+        sg = self.mav.signing
+        sg.timestamp = max(sg.timestamp, unix_to_ticks(unix_now_s))
+        try:
+            self.store.maybe_save(sg.timestamp, monotonic_s)
+        except OSError:
+            pass        # the next restart still starts after the last saved + margin
+
+    def close(self) -> None:
+        if self.mav is not None:
+            try:
+                self.store.save(self.mav.signing.timestamp)
+            except OSError:
+                pass
+
+    @property
+    def rejected(self) -> int:
+        """Frames we dropped: unsigned (outside the policy), wrong key, replayed."""
+        return 0 if self.mav is None else self.mav.signing.reject_count

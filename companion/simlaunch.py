@@ -38,12 +38,14 @@ class SimError(RuntimeError):
     """The mock autopilot did not start."""
 
 
-def start_sim(profile: str = "ardupilot", speedup: float = 1.0, timeout_s: float = 20.0) -> Sim:
+def start_sim(profile: str = "ardupilot", speedup: float = 1.0, timeout_s: float = 20.0,
+              signing_key: str | None = None) -> Sim:
     env = dict(os.environ)
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     proc = subprocess.Popen([sys.executable, "-m", "companion.simlaunch", "--profile", profile,
-                             "--speedup", repr(speedup)],
+                             "--speedup", repr(speedup)]
+                            + (["--signing-key", signing_key] if signing_key else []),
                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env, text=True)
     deadline = time.monotonic() + timeout_s
     line = ""
@@ -62,10 +64,13 @@ def _child(argv=None) -> int:
     p = argparse.ArgumentParser()
     p.add_argument("--profile", default="ardupilot")
     p.add_argument("--speedup", type=float, default=1.0)
+    p.add_argument("--signing-key", help="key file (checked by the parent)")
     args = p.parse_args(argv)
+    from companion.signing import load_key
     from sitl_mock import MockServer, load_config, with_changes
     cfg = with_changes(load_config(), "autopilot", profile=args.profile)
-    with MockServer(["udpin:127.0.0.1:0"], cfg, speedup=args.speedup) as srv:
+    key = load_key(args.signing_key) if args.signing_key else None
+    with MockServer(["udpin:127.0.0.1:0"], cfg, speedup=args.speedup, signing_key=key) as srv:
         print(f"PORT {srv.port}", flush=True)
         sys.stdin.read()            # until the parent closes it or dies
     return 0

@@ -40,18 +40,23 @@ def _home(text: str) -> tuple[float, float, float]:
 
 
 def read_signing_key(path: str) -> bytes:
-    """A key file: 32 raw bytes, 64 hex digits, or a passphrase (key = SHA-256 of it, as MAVProxy)."""
+    """A key file: 32 raw bytes, 64 hex digits, or a passphrase (key = SHA-256 of it, as MAVProxy).
+
+    The file checks (exists, regular, not accessible by others) are
+    :func:`companion.signing.load_key`'s; only the passphrase is ours.
+    """
     import hashlib
     from pathlib import Path
-    data = Path(path).read_bytes()
-    if len(data) == 32:
-        return data
-    text = data.decode("utf-8", "replace").strip()
+
+    from companion.signing import SigningKeyError, load_key
     try:
-        if len(text) == 64:
-            return bytes.fromhex(text)
-    except ValueError:
-        pass
+        return load_key(path)
+    except SigningKeyError as err:
+        if not err.problem.startswith("expected 32 raw bytes"):
+            raise
+    text = Path(path).read_bytes().decode("utf-8", "replace").strip()
+    if not text:
+        raise SigningKeyError(path, "empty key file")
     return hashlib.sha256(text.encode()).digest()
 
 
@@ -138,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.signing_key:
         try:
             key = read_signing_key(args.signing_key)
-        except OSError as err:
+        except (OSError, ValueError) as err:      # SigningKeyError names the file
             print(f"amm sitl: error: --signing-key: {err}", file=sys.stderr)
             return 2
     endpoints = args.endpoint or [DEFAULT_ENDPOINT]

@@ -10,11 +10,13 @@ MAVLink 2 is set explicitly on the encoder (pymavlink's mavutil flips a
 process-wide environment variable when it sees a v2 packet; we do not
 depend on it), and we import the ``ardupilotmega`` v2 dialect by name.
 
-Signing (optional, ``signing_key`` 32 bytes): outgoing frames are signed;
-incoming unsigned or badly signed frames are dropped, except RADIO_STATUS
-(ArduPilot) and also HEARTBEAT (PX4), as the real autopilots do. Signing
-timestamps (10 us units since 2015-01-01) follow the simulated clock and
-never go backwards.
+Signing (optional, ``signing_key`` 32 bytes) is :mod:`companion.signing`,
+the same code as the companion's: outgoing frames are signed; incoming
+unsigned or badly signed frames are dropped, except RADIO_STATUS
+(ArduPilot) and also HEARTBEAT (PX4), as the real autopilots do, and a
+forged frame cannot poison the replay check. Signing timestamps (10 us
+units since 2015-01-01) follow the simulated clock and never go backwards.
+Rejected frames are counted (``rx_rejected_signature``).
 """
 
 from __future__ import annotations
@@ -23,16 +25,15 @@ import struct
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from companion.signing import apply_signing, unix_to_ticks
 from sitl_mock.autopilot import Autopilot, Status
 from sitl_mock.config import MockConfig, load_config
 
 __all__ = ["MockVehicle", "new_codec", "signing_timestamp"]
 
-SIGNING_EPOCH = 1420070400.0        # 2015-01-01T00:00:00Z
-
-
 def signing_timestamp(unix_s: float) -> int:
-    return int((unix_s - SIGNING_EPOCH) * 1e5)
+    """10 us ticks since 2015-01-01 (the MAVLink signing timestamp)."""
+    return unix_to_ticks(unix_s)
 
 
 def new_codec(sysid: int, compid: int) -> mavlink.MAVLink:
@@ -85,19 +86,15 @@ class MockVehicle:
             return
         codec = new_codec(self.cfg.autopilot.sysid, self.cfg.autopilot.compid)
         if self.signing_key is not None:
-            sg = codec.signing
-            sg.secret_key = bytes(self.signing_key)
-            sg.sign_outgoing = True
-            sg.link_id = link & 0xFF
-            sg.allow_unsigned_callback = self._allow_unsigned
-            sg.timestamp = signing_timestamp(self.unix_epoch_s + self.now_s)
+            apply_signing(codec, bytes(self.signing_key), self.cfg.autopilot.profile,
+                          signing_timestamp(self.unix_epoch_s + self.now_s), link & 0xFF)
         self.codecs[link] = codec
         self.autopilot.add_link(link, self.now_s)
 
-    def _allow_unsigned(self, _mav, msg_id: int) -> bool:
-        if msg_id == mavlink.MAVLINK_MSG_ID_RADIO_STATUS:
-            return True
-        return self.cfg.autopilot.profile == "px4" and msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT
+    @property
+    def rx_rejected_signature(self) -> int:
+        """Frames dropped by the signing check (unsigned, wrong key, replayed)."""
+        return sum(c.signing.reject_count for c in self.codecs.values())
 
     def feed(self, data: bytes, now_s: float, link: int = 0) -> None:
         """Received bytes (any chunking) on ``link`` at simulated time ``now_s``."""
