@@ -78,6 +78,16 @@ def signing_overrides(key_file: str | None) -> dict:
     return {"signing": {"enabled": True, "key_file": key_file}} if key_file else {}
 
 
+def rejections(runner) -> dict:
+    """What the receive path refused, by reason (the flight report's ``rejected``)."""
+    st = runner.link.stats
+    return {"bad_frames": st.bad_frames,                       # CRC, garbage, truncated
+            "unsigned": getattr(st, "unsigned_rejected", 0),   # signing: unsigned, wrong key, replay
+            "other_source": runner.vehicle.ignored,            # not from the autopilot we fly
+            "non_finite": runner.estimator.rejected,           # NaN/inf position or attitude
+            "frozen": runner.estimator.frozen}                 # repeated or reordered samples
+
+
 def measured_sizes() -> budget.WireSizes:
     from pymavlink.dialects.v20 import ardupilotmega as mavlink
     enc = Encoder(1, 1)

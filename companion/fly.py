@@ -137,6 +137,7 @@ def fly(cfg, core, endpoint, args, duration: float, signing=None) -> int:
     summary["period_error_p99_ms"] = stats.error_p99_s * 1e3 if stats and stats.cycles else None
     summary["settle_s"] = cfg.mission.settle_s
     summary["profile"] = runner.profile.name if runner.profile else None
+    summary["rejected"] = app.rejections(runner)
     summary["out"] = str(out)
     summary["files"] = save_plots(cfg, runner, out) + [str(out / "flight.tlog"), str(out / "cycles.csv")]
     ok = summary["completed"] and summary["landed"]
