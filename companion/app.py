@@ -60,6 +60,17 @@ def check_fence(cfg: Config, core: Core, duration_s: float, shifted: bool) -> No
                           f"the trajectory leaves the fence at t = {hit[0]:.1f} s: {hit[1]}")
 
 
+def endpoint_of(cfg: Config, from_command_line: bool) -> Endpoint:
+    """``link.url`` parsed; a bad URL from a file is a ConfigError naming the file and key."""
+    from companion.link import LinkConfigError, parse_url
+    try:
+        return parse_url(cfg.link.url, cfg.link.baud)
+    except LinkConfigError as err:
+        if from_command_line:
+            raise
+        raise ConfigError(cfg.source, "link.url", str(err)) from None
+
+
 def open_signing(cfg: Config) -> SigningSession | None:
     """The signing key and timestamp store, before anything is sent; ConfigError if unusable.
 

@@ -201,6 +201,30 @@ class Config:
     signing: SigningConfig = param(SigningConfig())
     source: str = field(default="<defaults>", compare=False, metadata={"internal": True})
 
+    def __post_init__(self) -> None:
+        _check_across_sections(self)
+
+
+def _check_across_sections(cfg: "Config") -> None:
+    """Values that are each in bounds but contradict another section's."""
+    lo, hi = cfg.arm.joint_min, cfg.arm.joint_max
+    postures = [("mission.arm_posture_rad", cfg.mission.arm_posture_rad)]
+    if cfg.gains.nullspace.enabled:
+        postures.append(("gains.nullspace.posture", cfg.gains.nullspace.posture))
+    for key, posture in postures:
+        for j, q in enumerate(posture):
+            if not lo[j] <= q <= hi[j]:
+                raise Invalid(f"{key}[{j}]", f"{q} rad is outside the joint limits "
+                                             f"[{lo[j]}, {hi[j]}] rad (arm.joint_min/joint_max[{j}])")
+            cal = cfg.servos.joints[j] if cfg.servos.enabled and j < len(cfg.servos.joints) else None
+            if cal is not None and not cal.min_rad <= q <= cal.max_rad:
+                raise Invalid(f"{key}[{j}]", f"{q} rad is outside the servo's range [{cal.min_rad}, "
+                                             f"{cal.max_rad}] rad (servos.joints[{j}].min_rad/max_rad)")
+    fence = cfg.geofence
+    if fence.enabled and not fence.min_enu_m[2] < cfg.mission.takeoff_alt_m < fence.max_enu_m[2]:
+        raise Invalid("mission.takeoff_alt_m", f"take-off to {cfg.mission.takeoff_alt_m} m leaves the "
+                                               f"geofence (z from {fence.min_enu_m[2]} to {fence.max_enu_m[2]} m)")
+
 
 def _merge(base: dict, over: dict) -> dict:
     out = dict(base)

@@ -82,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
         core = app.make_core(cfg)
         duration = app.track_duration(cfg, core)
         app.check_fence(cfg, core, duration, cfg.mission.shift_to_start)
-        endpoint = parse_url(cfg.link.url, cfg.link.baud) if not args.sim else None
+        endpoint = app.endpoint_of(cfg, bool(args.connect)) if not args.sim else None
         signing = app.open_signing(cfg)
     except (ConfigError, LinkConfigError) as err:
         print(f"amm fly: {err}", file=sys.stderr)

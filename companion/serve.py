@@ -23,7 +23,7 @@ from pathlib import Path
 from companion import app
 from companion.config import load_config
 from companion.flightlog import CycleCsv, TlogWriter
-from companion.link import Link, LinkConfigError, parse_url
+from companion.link import Link, LinkConfigError
 from companion.mission import SERVICE, Phase
 from companion.notify import Notifier
 from companion.params import ConfigError
@@ -72,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
         cfg = load_config(args.config, overrides or None)
         core = app.make_core(cfg)
         app.track_duration(cfg, core)
-        endpoint = parse_url(cfg.link.url, cfg.link.baud)
+        endpoint = app.endpoint_of(cfg, bool(args.connect))
         if not args.speedup > 0:
             raise LinkConfigError("--speedup must be > 0")
         signing = app.open_signing(cfg)
