@@ -89,6 +89,25 @@ def signing_overrides(key_file: str | None) -> dict:
     return {"signing": {"enabled": True, "key_file": key_file}} if key_file else {}
 
 
+def watch_conflicts(cfg: Config, link):
+    """The link as the runner sees it: watched for other controllers when configured."""
+    if not cfg.conflicts.watch:
+        return link
+    from companion.conflicts import ConflictMonitor, WatchedLink
+    return WatchedLink(link, ConflictMonitor(cfg.conflicts.velocity_tolerance_mps))
+
+
+def report_conflicts_to(runner) -> None:
+    """Conflicts go to the runner's log (a warning line), the GCS (STATUSTEXT) and the report."""
+    if hasattr(runner.link, "monitor"):
+        runner.link.on_conflict = lambda c: runner.note("WARNING " + c.text)
+
+
+def conflicts(runner) -> list:
+    mon = getattr(runner.link, "monitor", None)
+    return [] if mon is None else mon.report(runner.t_start)
+
+
 def rejections(runner) -> dict:
     """What the receive path refused, by reason (the flight report's ``rejected``)."""
     st = runner.link.stats

@@ -71,6 +71,7 @@ class CommandAck:
     t_s: float
     command: int
     result: int
+    target: tuple[int, int] = (0, 0)   # MAVLink 2 target_system, target_component (0, 0: unset)
 
     @property
     def accepted(self) -> bool:
@@ -177,7 +178,8 @@ _DECODERS = {
     "HEARTBEAT": _heartbeat,
     "LOCAL_POSITION_NED": _local_position,
     "ATTITUDE": _attitude,
-    "COMMAND_ACK": lambda m, t: CommandAck(t, m.command, m.result),
+    "COMMAND_ACK": lambda m, t: CommandAck(t, m.command, m.result,
+                                           (m.target_system or 0, m.target_component or 0)),
     "SERVO_OUTPUT_RAW": _servo_outputs,
     "STATUSTEXT": _statustext,
     "PARAM_VALUE": _param_value,
@@ -265,4 +267,5 @@ MSG_IDS = {
     "SERVO_OUTPUT_RAW": mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,
     "EXTENDED_SYS_STATE": mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
     "GLOBAL_POSITION_INT": mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+    "POSITION_TARGET_LOCAL_NED": mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED,
 }

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.flight_config import (FailsafeConfig, GeofenceConfig, LinkConfig, MissionConfig,
+from companion.flight_config import (ConflictConfig, FailsafeConfig, GeofenceConfig, LinkConfig, MissionConfig,
                                      ProfileConfig, RateConfig, ServoConfig)
 from companion.kinematics import ArmGeometry
 from companion.params import ConfigError, Invalid, build, param
@@ -199,6 +199,7 @@ class Config:
     servos: ServoConfig = param(ServoConfig())
     mission: MissionConfig = param(MissionConfig())
     signing: SigningConfig = param(SigningConfig())
+    conflicts: ConflictConfig = param(ConflictConfig())
     source: str = field(default="<defaults>", compare=False, metadata={"internal": True})
 
     def __post_init__(self) -> None:

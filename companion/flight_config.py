@@ -1,7 +1,7 @@
 """The companion process's configuration sections (declared parameters).
 
 Sections: ``link``, ``rate``, ``profile``, ``failsafe``, ``geofence``,
-``servos`` and ``mission``. Each is a frozen dataclass of declared
+``servos``, ``conflicts`` and ``mission``. Each is a frozen dataclass of declared
 parameters (see :mod:`companion.params`); every field has a default, so a
 file that does not mention a section still loads. The kinematic sections
 (``arm``, ``gains``, ``limits``, ``trajectory``) and the top-level
@@ -141,6 +141,18 @@ class ServoConfig:
         channels = [j.channel for j in self.joints]
         if len(set(channels)) != len(channels):
             raise Invalid("joints", f"two joints share a channel: {channels}")
+
+
+@dataclass(frozen=True)
+class ConflictConfig:
+    watch: bool = param(True, doc="detect and report other controllers and ground-station commands "
+                                  "on the link (companion/conflicts.py); never fought")
+    position_target_hz: float = param(2.0, unit="Hz", min=0.0, max=50.0,
+                                      doc="requested POSITION_TARGET_LOCAL_NED rate: the target the "
+                                          "autopilot follows (0 = not requested)")
+    velocity_tolerance_mps: float = param(0.1, unit="m/s", gt=0.0, max=5.0,
+                                          doc="an echoed velocity this far from all of our setpoints "
+                                              "of the last second is someone else's")
 
 
 @dataclass(frozen=True)

@@ -112,9 +112,11 @@ def fly(cfg, core, endpoint, args, duration: float, signing=None) -> int:
     clock = app.make_clock(args.speedup)
     tlog = TlogWriter(out / "flight.tlog")
     csv = CycleCsv(out / "cycles.csv")
-    link = Link(endpoint, clock, source_component=cfg.link.source_component,
-                reconnect_interval_s=cfg.link.reconnect_interval_s, tlog=tlog, signing=signing)
+    raw = Link(endpoint, clock, source_component=cfg.link.source_component,
+               reconnect_interval_s=cfg.link.reconnect_interval_s, tlog=tlog, signing=signing)
+    link = app.watch_conflicts(cfg, raw)
     runner = Runner(cfg, core, link, clock, logs=csv, on_note=app.stderr_note)
+    app.report_conflicts_to(runner)
     progress = Progress(cfg.rate.status_print_hz)
     old = app.install_signals(runner)
     fs = cfg.failsafe
@@ -138,6 +140,7 @@ def fly(cfg, core, endpoint, args, duration: float, signing=None) -> int:
     summary["settle_s"] = cfg.mission.settle_s
     summary["profile"] = runner.profile.name if runner.profile else None
     summary["rejected"] = app.rejections(runner)
+    summary["conflicts"] = app.conflicts(runner)
     summary["out"] = str(out)
     summary["files"] = save_plots(cfg, runner, out) + [str(out / "flight.tlog"), str(out / "cycles.csv")]
     ok = summary["completed"] and summary["landed"]

@@ -29,6 +29,8 @@ def request_streams(r: "Runner", now: float) -> bool:
                   "EXTENDED_SYS_STATE": 2.0, "GLOBAL_POSITION_INT": 2.0}
         if rate.servo_output_hz > 0:
             wanted["SERVO_OUTPUT_RAW"] = rate.servo_output_hz
+        if r.cfg.conflicts.watch and r.cfg.conflicts.position_target_hz > 0:   # what it follows
+            wanted["POSITION_TARGET_LOCAL_NED"] = r.cfg.conflicts.position_target_hz
         for name, hz in wanted.items():
             r.link.send(r.encoder.set_message_interval(bridge.MSG_IDS[name], hz))
     return False

@@ -95,7 +95,7 @@ class Runner:
         self.on_note = on_note
         self.service = table is not MISSION
         self.shift_trajectory = cfg.mission.shift_to_start if shift_trajectory is None else shift_trajectory
-        self.vehicle = VehicleView(cfg.link.target_system)
+        self.vehicle = VehicleView(cfg.link.target_system, cfg.link.source_component)
         self.estimator = Estimator(cfg.failsafe.telemetry_timeout_s)
         self.servos = servo.ServoScheduler(cfg.servos)
         self.commands = CommandTracker(cfg.failsafe.command_retry_s, max_attempts=5)

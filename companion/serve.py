@@ -96,9 +96,11 @@ def serve(cfg, core, endpoint, args, signing=None) -> int:
         out = Path(args.out) / time.strftime("%Y%m%d-%H%M%S", time.gmtime())
         out.mkdir(parents=True, exist_ok=True)
         tlog, csv = TlogWriter(out / "flight.tlog"), CycleCsv(out / "cycles.csv")
-    link = Link(endpoint, clock, source_component=cfg.link.source_component,
-                reconnect_interval_s=cfg.link.reconnect_interval_s, tlog=tlog, signing=signing)
+    link = app.watch_conflicts(cfg, Link(endpoint, clock, source_component=cfg.link.source_component,
+                                         reconnect_interval_s=cfg.link.reconnect_interval_s, tlog=tlog,
+                                         signing=signing))
     runner = Runner(cfg, core, link, clock, table=SERVICE, logs=csv, on_note=app.stderr_note)
+    app.report_conflicts_to(runner)
     interval = notifier.watchdog_interval_s() or 1.0
     old = app.install_signals(runner, ("SIGTERM", "SIGINT"))
     try:
@@ -114,5 +116,7 @@ def serve(cfg, core, endpoint, args, signing=None) -> int:
             if f is not None:
                 f.close()
         notifier.close()
+    app.stderr_note(clock.now(), f"rejected input: {app.rejections(runner)}; "
+                                 f"conflicts: {len(app.conflicts(runner))}")
     app.stderr_note(clock.now(), f"stopped ({runner.stop_reason})")
     return 0

@@ -26,8 +26,9 @@ class Identity:
 
 
 class VehicleView:
-    def __init__(self, want_sysid: int = 0) -> None:
+    def __init__(self, want_sysid: int = 0, own_component: int = 191) -> None:
         self.want_sysid = want_sysid
+        self.own_component = own_component
         self.identity: Identity | None = None
         self.heartbeat: Heartbeat | None = None
         self.landed: LandedState | None = None
@@ -35,7 +36,7 @@ class VehicleView:
         self.servo: ServoOutputs | None = None
         self.params: dict[str, float] = {}
         self.texts: deque[StatusText] = deque(maxlen=50)
-        self.acks: list[CommandAck] = []
+        self.acks: deque[CommandAck] = deque(maxlen=100)
         self._pos_times: deque[float] = deque(maxlen=1024)
         self._att_times: deque[float] = deque(maxlen=1024)
         self.ignored = 0             # records from other systems
@@ -61,6 +62,9 @@ class VehicleView:
         if not self.from_autopilot(src[0]):
             self.ignored += 1
             return False
+        if isinstance(record, CommandAck) and not self._ack_for_us(record):
+            self.ignored += 1            # the answer to someone else's command (conflicts.py reports it)
+            return False
         if isinstance(record, LocalPosition):
             self._pos_times.append(record.t_s)
         elif isinstance(record, Attitude):
@@ -78,6 +82,10 @@ class VehicleView:
         elif isinstance(record, CommandAck):
             self.acks.append(record)
         return True
+
+    def _ack_for_us(self, ack: CommandAck) -> bool:
+        sysid, compid = ack.target
+        return (sysid, compid) == (0, 0) or (sysid == self.identity.sysid and compid == self.own_component)
 
     def heartbeat_age(self, now: float) -> float:
         return float("inf") if self.heartbeat is None else now - self.heartbeat.t_s

@@ -131,3 +131,25 @@ def setpoint_msg(target, vel_ned, mask: int = 0x05C7, frame: int = M.MAV_FRAME_L
                  yaw_rate: float = 0.0, pos=(0.0, 0.0, 0.0)):
     return M.MAVLink_set_position_target_local_ned_message(
         0, target[0], target[1], frame, mask, *pos, *vel_ned, 0.0, 0.0, 0.0, 0.0, yaw_rate)
+
+
+def fly_inprocess(cfg, port: int, each=None, *, signing=None, speedup: float = 10.0,
+                  until_s: float = 400.0, table=None):
+    """The companion (Runner, real Link on udpout:127.0.0.1:port, watched for conflicts,
+    a ScaledClock) flown in this thread until done; ``each(runner)`` after every cycle."""
+    from companion import app
+    from companion.clock import ScaledClock
+    from companion.link import Link, parse_url
+    from companion.runner import Runner
+    clock = ScaledClock(speedup)
+    raw = Link(parse_url(f"udpout:127.0.0.1:{port}"), clock, signing=signing)
+    kw = {} if table is None else {"table": table}
+    runner = Runner(cfg, app.make_core(cfg), app.watch_conflicts(cfg, raw), clock, **kw)
+    app.report_conflicts_to(runner)
+    raw.open()
+    try:
+        app.run(runner, clock, cfg.rate.control_hz, clock.now() + until_s,
+                (lambda r, _s: each(r)) if each is not None else None)
+    finally:
+        raw.close()
+    return runner, raw

@@ -22,13 +22,10 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as M
 
 from companion import app
-from companion.clock import ScaledClock
 from companion.config import load_config
-from companion.link import Link, parse_url
-from companion.runner import Runner
 from companion.signing import SigningSession, TimestampStore, unix_to_ticks
-from tests.security.sechelpers import (KEY, WRONG_KEY, UdpPeer, setpoint_msg, signed_mock,  # noqa: F401
-                                       udp_peer, wait_for, write_key)
+from tests.security.sechelpers import (KEY, WRONG_KEY, fly_inprocess, setpoint_msg,  # noqa: F401
+                                       signed_mock, udp_peer, wait_for, write_key)
 
 pytestmark = pytest.mark.timeout(60)
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -178,7 +175,7 @@ def test_signed_flight_with_amm_fly_sim(tmp_path):
     assert p.returncode == 0, p.stderr[-2000:]
     s = json.loads(p.stdout)
     assert s["completed"] and s["landed"] and s["rms_error_m"] < 0.05
-    assert s["rejected"]["unsigned"] == 0
+    assert s["rejected"]["unsigned"] == 0 and s["conflicts"] == []
     frames = _signed_frames(tmp_path / "out" / "flight.tlog", KEY)
     ours = [signed for comp, signed in frames if comp == 191]
     theirs = [signed for comp, signed in frames if comp == 1]
@@ -193,16 +190,13 @@ def test_companion_ignores_unsigned_telemetry_claiming_to_be_the_autopilot(signe
     write_key(tmp_path / "key")
     cfg = load_config("missions/short.toml", {"signing": {"enabled": True, "key_file": str(tmp_path / "key")}})
     srv = signed_mock("ardupilot", speedup=10.0)
-    clock = ScaledClock(10.0)
-    link = Link(parse_url(f"udpout:127.0.0.1:{srv.port}"), clock, signing=app.open_signing(cfg))
-    runner = Runner(cfg, app.make_core(cfg), link, clock)
     spoofed = {"n": 0, "peer": None}
 
-    def spoof(r, _sched):
+    def spoof(r):
         if r.phase.value != "track":
             return
         if spoofed["peer"] is None:
-            spoofed["peer"] = udp_peer(link.conn.port.getsockname()[1], *AP)
+            spoofed["peer"] = udp_peer(r.link.conn.port.getsockname()[1], *AP)
         peer = spoofed["peer"]
         peer.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA,
                                               M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_SAFETY_ARMED,
@@ -210,13 +204,10 @@ def test_companion_ignores_unsigned_telemetry_claiming_to_be_the_autopilot(signe
         peer.send(M.MAVLink_local_position_ned_message(2**31, 20.0, 20.0, -10.0, 5.0, 5.0, 0.0))
         spoofed["n"] += 2
 
-    link.open()
-    try:
-        app.run(runner, clock, cfg.rate.control_hz, clock.now() + 400.0, spoof)
-    finally:
-        link.close()
+    runner, link = fly_inprocess(cfg, srv.port, spoof, signing=app.open_signing(cfg))
     s = runner.summary()
     assert spoofed["n"] > 100
     assert s["completed"] and s["landed"] and not s["failsafes"], s
     assert s["max_error_m"] < 0.1
     assert link.stats.unsigned_rejected >= spoofed["n"]
+    assert app.conflicts(runner) == []           # rejected frames are never seen as a conflict
