@@ -29,6 +29,7 @@ the data that differs between ArduPilot and PX4.
 from __future__ import annotations
 
 import math
+from collections import Counter
 from dataclasses import dataclass
 
 from companion.params import ConfigError
@@ -78,6 +79,7 @@ class Autopilot:
         self.sysid = cfg.autopilot.sysid
         self.compid = cfg.autopilot.compid
         self.unix_epoch_s = unix_epoch_s
+        self.rejected: Counter = Counter()   # hostile or odd input refused, by reason
         self.vehicle = Vehicle(cfg.dynamics, cfg.wind)
         self.vehicle.steps = int(round(now_s / self.vehicle.h))
         self.sensors = Sensors(cfg.noise)
@@ -482,12 +484,14 @@ class Autopilot:
 
     def _on_command_long(self, m, t: float) -> list:
         if not self._for_me(m.target_system, m.target_component):
+            self.rejected["command_not_for_me"] += 1
             return []
         p = (m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7)
         return self._command(m.command, p, t)
 
     def _on_command_int(self, m, t: float) -> list:
         if not self._for_me(m.target_system, m.target_component):
+            self.rejected["command_not_for_me"] += 1
             return []
         p = (m.param1, m.param2, m.param3, m.param4, float(m.x), float(m.y), float(m.z))
         return self._command(m.command, p, t)
@@ -498,10 +502,12 @@ class Autopilot:
             res = COMMANDS.get(cmd, unsupported)(self, p, t, out)
         except (ValueError, OverflowError):     # NaN/inf where an integer is needed
             res, out = M.MAV_RESULT_DENIED, []
+            self.rejected["command_bad_params"] += 1
         return [self._ack(cmd, res)] + out
 
     def _on_set_mode(self, m, t: float) -> list:
         if m.target_system not in (0, self.sysid):
+            self.rejected["command_not_for_me"] += 1
             return []
         if not m.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return [self._ack(M.MAVLINK_MSG_ID_SET_MODE if self._is_ap else M.MAV_CMD_DO_SET_MODE,
@@ -513,12 +519,17 @@ class Autopilot:
 
     def _on_setpoint(self, m, t: float) -> list:
         if not self._for_me(m.target_system, m.target_component):
+            self.rejected["setpoint_not_for_me"] += 1
             return []
         self.sp_times.append(t)
         if len(self.sp_times) > 200:
             del self.sp_times[:100]
         tr = self.vehicle.truth()
         target = (parse_ardupilot if self._is_ap else parse_px4)(m, tr.pos_ned, tr.yaw)
+        if target is None:
+            self.rejected["setpoint_dropped"] += 1          # frame / mask the autopilot drops
+        elif target.kind == "stop":
+            self.rejected["setpoint_invalid"] += 1          # non-finite or unusable: it stops
         if self.profile.behaviour.get(self.mode) != P.GUIDED:
             if not self._is_ap and target is not None:
                 self.guided = target         # PX4 keeps the latest for OFFBOARD entry

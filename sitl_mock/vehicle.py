@@ -91,6 +91,13 @@ class MockVehicle:
         self.codecs[link] = codec
         self.autopilot.add_link(link, self.now_s)
 
+    def rejections(self) -> dict[str, int]:
+        """Every input refused, by reason (garbage, signature, not for us, invalid setpoint...)."""
+        out = {"bad_frames": self.rx_bad, "signature": self.rx_rejected_signature,
+               "handler_errors": self.handler_errors}
+        out.update(self.autopilot.rejected)
+        return out
+
     @property
     def rx_rejected_signature(self) -> int:
         """Frames dropped by the signing check (unsigned, wrong key, replayed)."""
