@@ -13,7 +13,10 @@ ourselves on top of it because the loop needs what mavutil hides:
 * a broken TCP or serial link is noticed (EOF, EPIPE, a vanished device)
   and reopened at most once per ``reconnect_interval_s`` without blocking
   the loop for longer than one connect attempt;
-* nothing is printed on stdout (``amm fly --json`` owns stdout).
+* nothing is printed on stdout (``amm fly --json`` owns stdout);
+* on UDP a datagram is parsed on its own: a truncated frame at its end is
+  dropped and counted, never completed with the next datagram's bytes (a
+  stray start byte would otherwise swallow up to 280 bytes of good frames).
 
 The protocol is MAVLink 2, set explicitly: our own ``MAVLink`` object of
 the ``v20`` ardupilotmega dialect encodes and parses, whatever mavutil's
@@ -38,6 +41,17 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from companion.clock import Clock
 
 CHUNK = 4096
+
+
+def end_of_datagram(mav) -> bool:
+    """Drop a partial frame left in ``mav``'s parser; True if there was one."""
+    if mav.buf_len() == 0:
+        return False
+    mav.buf = bytearray()
+    mav.buf_index = 0
+    mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+    mav.have_prefix_error = False
+    return True
 
 
 class LinkConfigError(ValueError):
@@ -227,6 +241,8 @@ class Link:
                 if self.tlog is not None:
                     self.tlog.write(self.clock.unix_time(now), msg.get_msgbuf())
                 out.append((msg, now))
+            if self.endpoint.kind in ("udpin", "udpout", "udp") and end_of_datagram(self.mav):
+                self.stats.bad_frames += 1
         return out
 
     # --- send ---------------------------------------------------------------

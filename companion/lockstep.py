@@ -13,7 +13,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion import app
 from companion.clock import ManualClock
-from companion.link import LinkStats
+from companion.link import LinkStats, end_of_datagram
 from companion.mission import MISSION
 from companion.rate import RateScheduler
 from companion.runner import Runner
@@ -31,29 +31,32 @@ class LockstepLink:
         self.stats = LinkStats()
         self.up = True
         self.last_error = ""
-        self._rx = b""
+        self._rx: list[bytes] = []
 
     def set_source_system(self, sysid: int) -> None:
         self.mav.srcSystem = sysid
 
     def push(self, data: bytes) -> None:
-        self._rx += data
+        """One datagram (parsed on its own, as the UDP link does)."""
+        if data:
+            self._rx.append(data)
 
     def drain(self):
-        data, self._rx = self._rx, b""
-        if not data:
-            return []
+        chunks, self._rx = self._rx, []
         now = self.clock.now()
-        self.stats.bytes_received += len(data)
         out = []
-        for msg in self.mav.parse_buffer(data) or ():
-            if msg.get_type() == "BAD_DATA":
+        for data in chunks:
+            self.stats.bytes_received += len(data)
+            for msg in self.mav.parse_buffer(data) or ():
+                if msg.get_type() == "BAD_DATA":
+                    self.stats.bad_frames += 1
+                    continue
+                self.stats.msgs_received += 1
+                if self.tlog is not None:
+                    self.tlog.write(self.clock.unix_time(now), msg.get_msgbuf())
+                out.append((msg, now))
+            if end_of_datagram(self.mav):
                 self.stats.bad_frames += 1
-                continue
-            self.stats.msgs_received += 1
-            if self.tlog is not None:
-                self.tlog.write(self.clock.unix_time(now), msg.get_msgbuf())
-            out.append((msg, now))
         return out
 
     def send(self, msg) -> bool:

@@ -7,6 +7,7 @@ here is closed by its fixture, and every wait is bounded.
 
 from __future__ import annotations
 
+import math
 import os
 import socket
 import time
@@ -153,3 +154,32 @@ def fly_inprocess(cfg, port: int, each=None, *, signing=None, speedup: float = 1
     finally:
         raw.close()
     return runner, raw
+
+
+FIELD_CHOICES = [math.nan, math.inf, -math.inf, 0.0, -0.0, 1e38, -1e38, 1.0, -1.0]
+
+
+def random_message(rng, exclude=()):
+    """A message of any type of the dialect (but ``exclude``), random and often absurd fields."""
+    classes = [c for c in M.mavlink_map.values() if c.msgname not in exclude]
+    cls = rng.choice(classes)
+    args = []
+    for name, ftype in zip(cls.fieldnames, cls.fieldtypes):
+        n = cls.array_lengths[cls.ordered_fieldnames.index(name)]
+        args.append(_value(rng, ftype, n))
+    return cls(*args)
+
+
+def _value(rng, ftype: str, n: int):
+    if ftype == "char":
+        return bytes(rng.randrange(256) for _ in range(max(n, 1)))
+    if ftype in ("float", "double"):
+        def one():
+            return rng.choice(FIELD_CHOICES) if rng.random() < 0.5 else rng.uniform(-1e6, 1e6)
+    else:
+        bits = int("".join(c for c in ftype if c.isdigit()) or 8)
+        lo, hi = (0, 2 ** bits - 1) if ftype.startswith("u") else (-2 ** (bits - 1), 2 ** (bits - 1) - 1)
+
+        def one():
+            return rng.choice([lo, hi, 0, 1, rng.randint(lo, hi)])
+    return [one() for _ in range(n)] if n else one()

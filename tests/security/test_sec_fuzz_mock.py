@@ -22,7 +22,7 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as M
 
 from sitl_mock.harness import GroundStation, Lockstep
-from tests.security.sechelpers import fast_mock_config
+from tests.security.sechelpers import fast_mock_config, random_message
 
 pytestmark = pytest.mark.timeout(120)
 TALLY = {"inputs": 0, "rejected": 0}
@@ -169,31 +169,6 @@ def test_truncated_frames_then_the_parser_recovers(which, data):
     assert not g.link.autopilot.armed
     assert g.link.vehicle.handler_errors == 0
     TALLY["inputs"] += 1
-
-
-FIELD_CHOICES = [math.nan, math.inf, -math.inf, 0.0, -0.0, 1e38, -1e38, 1.0, -1.0]
-
-
-def random_message(rng: random.Random):
-    """A valid frame of any message of the dialect, with random (often absurd) fields."""
-    cls = rng.choice(list(M.mavlink_map.values()))
-    args = []
-    for name, ftype in zip(cls.fieldnames, cls.fieldtypes):
-        n = cls.array_lengths[cls.ordered_fieldnames.index(name)] if hasattr(cls, "array_lengths") else 0
-        args.append(_value(rng, ftype, n))
-    return cls(*args)
-
-
-def _value(rng, ftype: str, n: int):
-    if ftype == "char":
-        return bytes(rng.randrange(256) for _ in range(max(n, 1)))
-    if ftype in ("float", "double"):
-        one = lambda: rng.choice(FIELD_CHOICES) if rng.random() < 0.5 else rng.uniform(-1e6, 1e6)  # noqa: E731
-    else:
-        bits = int("".join(c for c in ftype if c.isdigit()) or 8)
-        lo, hi = (0, 2 ** bits - 1) if ftype.startswith("u") else (-2 ** (bits - 1), 2 ** (bits - 1) - 1)
-        one = lambda: rng.choice([lo, hi, 0, 1, rng.randint(lo, hi)])  # noqa: E731
-    return [one() for _ in range(n)] if n else one()
 
 
 @settings(max_examples=150, deadline=None)
