@@ -5,9 +5,9 @@ station, a MAVLink router, several UDP clients of one autopilot port) the
 companion sees what a real autopilot shows everybody:
 
 * HEARTBEATs of the other components. Another onboard controller
-  (``MAV_TYPE_ONBOARD_CONTROLLER``, or anything that is not an autopilot
-  speaking from our system id with another component id) is a second
-  companion: a conflict. A ground station's heartbeat is only noted.
+  (``MAV_TYPE_ONBOARD_CONTROLLER``) is a second companion: a conflict. A
+  ground station's heartbeat is only noted; gimbals, cameras and radios
+  are ignored.
 * COMMAND_ACKs the autopilot sends to someone else (their MAVLink 2
   ``target_system`` / ``target_component`` are not ours): that someone
   armed, disarmed, changed the mode, took off, landed or moved the arm
@@ -119,7 +119,7 @@ class ConflictMonitor:
         if m.type == M.MAV_TYPE_GCS:
             self.ground_stations.add(src)
             return None
-        if m.type == M.MAV_TYPE_ONBOARD_CONTROLLER or (self.autopilot and src[0] == self.autopilot[0]):
+        if m.type == M.MAV_TYPE_ONBOARD_CONTROLLER:   # gimbals, cameras, radios: not controllers
             return Conflict(t, src, "second_companion",
                             f"is another controller on the link (heartbeat type {m.type})")
         return None

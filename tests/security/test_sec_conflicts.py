@@ -106,6 +106,8 @@ def test_monitor_quiet_on_our_own_echo_and_gcs_heartbeats():
     t = 0.0
     assert rx(M.MAVLink_heartbeat_message(2, 3, 0, 0, 4, 3)) == []        # the autopilot
     assert rx(M.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3), (255, 190)) == []   # a GCS: noted only
+    assert rx(M.MAVLink_heartbeat_message(26, 8, 0, 0, 4, 3), (1, 154)) == []     # its gimbal
+    assert rx(M.MAVLink_heartbeat_message(18, 8, 0, 0, 4, 3), (1, 192))[0].kind == "second_companion"
     for k in range(100):
         t = k * 0.02
         sp = setpoint_msg(AP, (0.3 + 0.01 * k, -0.2, 0.05))
@@ -116,5 +118,6 @@ def test_monitor_quiet_on_our_own_echo_and_gcs_heartbeats():
             assert rx(echo) == []
         ack = M.MAVLink_command_ack_message(400, 0, 0, 0, *me)
         assert rx(ack) == []
-    assert mon.report() == [] and mon.ground_stations == {(255, 190)}
+    assert [c["kind"] for c in mon.report()] == ["second_companion"]
+    assert mon.ground_stations == {(255, 190)}
     del mav
