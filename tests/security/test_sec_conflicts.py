@@ -76,7 +76,7 @@ def test_ground_station_mode_change_is_reported_and_not_undone(signed_mock, udp_
         elif gcs and r.clock.now() - gcs["t"] > 0.5:
             modes_after.append(srv.status().mode)
 
-    runner, _link = fly_inprocess(cfg, srv.port, each, until_s=120.0)
+    runner, _link = fly_inprocess(cfg, srv.port, each, until_s=50.0)   # it stays with the pilot: no landing to wait for
     found = kinds(runner)
     assert ("foreign_command", (255, 190)) in found, found
     detail = [c["detail"] for c in app.conflicts(runner) if c["kind"] == "foreign_command"][0]
