@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import signal
 import sys
+import time
 from pathlib import Path
 
 from companion import budget, kinematics
@@ -22,6 +23,7 @@ from companion.link import Endpoint
 from companion.params import ConfigError
 from companion.rate import RateScheduler
 from companion.runner import Core
+from companion.signing import SigningKeyError, SigningSession
 from companion.trajectories import make_trajectory
 
 
@@ -56,6 +58,64 @@ def check_fence(cfg: Config, core: Core, duration_s: float, shifted: bool) -> No
     if hit:
         raise ConfigError(cfg.source, "geofence",
                           f"the trajectory leaves the fence at t = {hit[0]:.1f} s: {hit[1]}")
+
+
+def endpoint_of(cfg: Config, from_command_line: bool) -> Endpoint:
+    """``link.url`` parsed; a bad URL from a file is a ConfigError naming the file and key."""
+    from companion.link import LinkConfigError, parse_url
+    try:
+        return parse_url(cfg.link.url, cfg.link.baud)
+    except LinkConfigError as err:
+        if from_command_line:
+            raise
+        raise ConfigError(cfg.source, "link.url", str(err)) from None
+
+
+def open_signing(cfg: Config) -> SigningSession | None:
+    """The signing key and timestamp store, before anything is sent; ConfigError if unusable.
+
+    The error names the configuration file, the key (``signing.key_file``)
+    and the key file itself with what is wrong with it.
+    """
+    try:
+        return SigningSession.open(cfg.signing, time.time())
+    except SigningKeyError as err:
+        key = "signing.key_file" if err.path == cfg.signing.key_file else "signing.timestamp_file"
+        raise ConfigError(cfg.source, key, f"{err.path}: {err.problem}") from None
+
+
+def signing_overrides(key_file: str | None) -> dict:
+    """``--signing-key FILE``: signing on with that key (over the file's [signing])."""
+    return {"signing": {"enabled": True, "key_file": key_file}} if key_file else {}
+
+
+def watch_conflicts(cfg: Config, link):
+    """The link as the runner sees it: watched for other controllers when configured."""
+    if not cfg.conflicts.watch:
+        return link
+    from companion.conflicts import ConflictMonitor, WatchedLink
+    return WatchedLink(link, ConflictMonitor(cfg.conflicts.velocity_tolerance_mps))
+
+
+def report_conflicts_to(runner) -> None:
+    """Conflicts go to the runner's log (a warning line), the GCS (STATUSTEXT) and the report."""
+    if hasattr(runner.link, "monitor"):
+        runner.link.on_conflict = lambda c: runner.note("WARNING " + c.text)
+
+
+def conflicts(runner) -> list:
+    mon = getattr(runner.link, "monitor", None)
+    return [] if mon is None else mon.report(runner.t_start)
+
+
+def rejections(runner) -> dict:
+    """What the receive path refused, by reason (the flight report's ``rejected``)."""
+    st = runner.link.stats
+    return {"bad_frames": st.bad_frames,                       # CRC, garbage, truncated
+            "unsigned": getattr(st, "unsigned_rejected", 0),   # signing: unsigned, wrong key, replay
+            "other_source": runner.vehicle.ignored,            # not from the autopilot we fly
+            "non_finite": runner.estimator.rejected,           # NaN/inf position or attitude
+            "frozen": runner.estimator.frozen}                 # repeated or reordered samples
 
 
 def measured_sizes() -> budget.WireSizes:

@@ -16,10 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.flight_config import (FailsafeConfig, GeofenceConfig, LinkConfig, MissionConfig,
+from companion.flight_config import (ConflictConfig, FailsafeConfig, GeofenceConfig, LinkConfig, MissionConfig,
                                      ProfileConfig, RateConfig, ServoConfig)
 from companion.kinematics import ArmGeometry
 from companion.params import ConfigError, Invalid, build, param
+from companion.signing import SigningConfig
 from companion.tomlfile import read_toml, resolve
 
 TRAJECTORY_NAMES = ("saddle", "hover", "circle", "lemniscate", "waypoints")
@@ -197,7 +198,33 @@ class Config:
     geofence: GeofenceConfig = param(GeofenceConfig())
     servos: ServoConfig = param(ServoConfig())
     mission: MissionConfig = param(MissionConfig())
+    signing: SigningConfig = param(SigningConfig())
+    conflicts: ConflictConfig = param(ConflictConfig())
     source: str = field(default="<defaults>", compare=False, metadata={"internal": True})
+
+    def __post_init__(self) -> None:
+        _check_across_sections(self)
+
+
+def _check_across_sections(cfg: "Config") -> None:
+    """Values that are each in bounds but contradict another section's."""
+    lo, hi = cfg.arm.joint_min, cfg.arm.joint_max
+    postures = [("mission.arm_posture_rad", cfg.mission.arm_posture_rad)]
+    if cfg.gains.nullspace.enabled:
+        postures.append(("gains.nullspace.posture", cfg.gains.nullspace.posture))
+    for key, posture in postures:
+        for j, q in enumerate(posture):
+            if not lo[j] <= q <= hi[j]:
+                raise Invalid(f"{key}[{j}]", f"{q} rad is outside the joint limits "
+                                             f"[{lo[j]}, {hi[j]}] rad (arm.joint_min/joint_max[{j}])")
+            cal = cfg.servos.joints[j] if cfg.servos.enabled and j < len(cfg.servos.joints) else None
+            if cal is not None and not cal.min_rad <= q <= cal.max_rad:
+                raise Invalid(f"{key}[{j}]", f"{q} rad is outside the servo's range [{cal.min_rad}, "
+                                             f"{cal.max_rad}] rad (servos.joints[{j}].min_rad/max_rad)")
+    fence = cfg.geofence
+    if fence.enabled and not fence.min_enu_m[2] < cfg.mission.takeoff_alt_m < fence.max_enu_m[2]:
+        raise Invalid("mission.takeoff_alt_m", f"take-off to {cfg.mission.takeoff_alt_m} m leaves the "
+                                               f"geofence (z from {fence.min_enu_m[2]} to {fence.max_enu_m[2]} m)")
 
 
 def _merge(base: dict, over: dict) -> dict:

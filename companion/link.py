@@ -13,7 +13,10 @@ ourselves on top of it because the loop needs what mavutil hides:
 * a broken TCP or serial link is noticed (EOF, EPIPE, a vanished device)
   and reopened at most once per ``reconnect_interval_s`` without blocking
   the loop for longer than one connect attempt;
-* nothing is printed on stdout (``amm fly --json`` owns stdout).
+* nothing is printed on stdout (``amm fly --json`` owns stdout);
+* on UDP a datagram is parsed on its own: a truncated frame at its end is
+  dropped and counted, never completed with the next datagram's bytes (a
+  stray start byte would otherwise swallow up to 280 bytes of good frames).
 
 The protocol is MAVLink 2, set explicitly: our own ``MAVLink`` object of
 the ``v20`` ardupilotmega dialect encodes and parses, whatever mavutil's
@@ -38,6 +41,17 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from companion.clock import Clock
 
 CHUNK = 4096
+
+
+def end_of_datagram(mav) -> bool:
+    """Drop a partial frame left in ``mav``'s parser; True if there was one."""
+    if mav.buf_len() == 0:
+        return False
+    mav.buf = bytearray()
+    mav.buf_index = 0
+    mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+    mav.have_prefix_error = False
+    return True
 
 
 class LinkConfigError(ValueError):
@@ -92,7 +106,8 @@ class LinkStats:
     msgs_sent: int = 0
     bytes_received: int = 0
     msgs_received: int = 0
-    bad_frames: int = 0
+    bad_frames: int = 0           # CRC errors, garbage, truncated frames
+    unsigned_rejected: int = 0    # signing on: unsigned (outside the policy), wrong key, replayed
     send_failures: int = 0
     opens: int = 0
     drops: int = 0
@@ -103,7 +118,7 @@ class Link:
 
     def __init__(self, endpoint: Endpoint, clock: Clock, *, source_system: int = 1,
                  source_component: int = 191, reconnect_interval_s: float = 1.0,
-                 tlog=None) -> None:
+                 tlog=None, signing=None) -> None:
         self.endpoint = endpoint
         self.clock = clock
         self.reconnect_interval_s = reconnect_interval_s
@@ -111,6 +126,9 @@ class Link:
         self.stats = LinkStats()
         self.mav = mavlink.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
         self.mav.robust_parsing = True
+        self.signing = signing           # companion.signing.SigningSession or None
+        if signing is not None:
+            signing.attach(self.mav)
         self.conn = None
         self.last_error = ""
         self._closed = False
@@ -161,6 +179,8 @@ class Link:
             self.open()
 
     def close(self) -> None:
+        if self.signing is not None and not self._closed:
+            self.signing.close()
         if self.conn is not None:
             try:
                 self.conn.close()
@@ -193,6 +213,9 @@ class Link:
     def drain(self, max_bytes: int = 1 << 16) -> list:
         """Every complete message waiting now, as (msg, clock time) pairs."""
         self.poll_reconnect()
+        if self.signing is not None:
+            now = self.clock.now()
+            self.signing.tick(self.clock.unix_time(now), now)
         out = []
         got = 0
         while self.conn is not None and got < max_bytes:
@@ -209,12 +232,17 @@ class Link:
             self.stats.bytes_received += len(data)
             for msg in self.mav.parse_buffer(data) or ():
                 if msg.get_type() == "BAD_DATA":
-                    self.stats.bad_frames += 1
+                    if getattr(msg, "reason", "") == "Invalid signature":
+                        self.stats.unsigned_rejected += 1
+                    else:
+                        self.stats.bad_frames += 1
                     continue
                 self.stats.msgs_received += 1
                 if self.tlog is not None:
                     self.tlog.write(self.clock.unix_time(now), msg.get_msgbuf())
                 out.append((msg, now))
+            if self.endpoint.kind in ("udpin", "udpout", "udp") and end_of_datagram(self.mav):
+                self.stats.bad_frames += 1
         return out
 
     # --- send ---------------------------------------------------------------
