@@ -64,7 +64,8 @@ class ProfileConfig:
 @dataclass(frozen=True)
 class FailsafeConfig:
     heartbeat_timeout_s: float = param(3.5, unit="s", gt=0.0, max=30.0,
-                                       doc="autopilot lost after this long without a heartbeat")
+                                       doc="autopilot lost after this long without a heartbeat "
+                                           "or any other message from it")
     telemetry_timeout_s: float = param(0.5, unit="s", gt=0.0, max=10.0,
                                        doc="position/attitude older than this is never used")
     action: str = param("land", choices=("land", "hold", "rtl"),
@@ -91,6 +92,9 @@ class GeofenceConfig:
                                          doc="lower corner of the box, ENU from home")
     max_enu_m: tuple[float, ...] = param((50.0, 50.0, 20.0), unit="m", length=3,
                                          doc="upper corner of the box, ENU from home")
+    lookahead_s: float = param(1.0, unit="s", min=0.0, max=10.0,
+                               doc="the fence is checked this far ahead along the velocity "
+                                   "(covers the braking distance: stop at the fence, not beyond)")
 
     def __post_init__(self) -> None:
         for i, (lo, hi) in enumerate(zip(self.min_enu_m, self.max_enu_m)):

@@ -19,6 +19,14 @@ def outside(point_enu: Vec3, fence: GeofenceConfig) -> str:
     return ""
 
 
+def ahead(pos_enu: Vec3, vel_enu: Vec3, fence: GeofenceConfig) -> Vec3:
+    """Where the vehicle will be ``fence.lookahead_s`` from now at its velocity:
+    checking that point stops a vehicle at the fence instead of a braking
+    distance beyond it (a stop from v takes about v * 0.6 s on ArduCopter's
+    default accel and jerk limits)."""
+    return tuple(p + v * fence.lookahead_s for p, v in zip(pos_enu, vel_enu))
+
+
 def first_exit(path, fence: GeofenceConfig) -> tuple[float, str] | None:
     """(time, reason) of the first sample ``(t, point)`` outside the fence, or None."""
     for t, point in path:

@@ -85,6 +85,8 @@ MISSION: dict[tuple[Phase, Event], Phase] = {
     (P.ARM, E.FAILSAFE): P.FAILSAFE,
     **{(p, E.FAILSAFE): P.FAILSAFE for p in FLYING},
     **{(p, E.GIVE_UP): P.FAILSAFE for p in FLYING},
+    # SIGTERM: one zero-velocity setpoint (the autopilot holds), then exit.
+    **{(p, E.STOP): P.DONE for p in Phase},
 }
 
 SERVICE: dict[tuple[Phase, Event], Phase] = {
@@ -130,6 +132,7 @@ class Profile:
     servo_command: str              # "servo" (DO_SET_SERVO) or "actuator" (DO_SET_ACTUATOR)
     timeout_param: str              # setpoint timeout parameter
     arm_before_mode: bool
+    takeoff_modes: tuple = ()       # modes the take-off command itself switches to
 
     def set_mode_params(self, custom_mode: int) -> tuple[float, float, float]:
         """param1..3 of MAV_CMD_DO_SET_MODE for ``custom_mode``."""
@@ -154,7 +157,8 @@ PX4 = Profile(
     modes={"land": px4_custom_mode(4, 6), "rtl": px4_custom_mode(4, 5),
            "hold": px4_custom_mode(4, 3)},        # AUTO.LAND, AUTO.RTL, AUTO.LOITER
     prestream_s=1.2, takeoff_by_command=False, servo_command="actuator",
-    timeout_param="COM_OF_LOSS_T", arm_before_mode=False)
+    timeout_param="COM_OF_LOSS_T", arm_before_mode=False,
+    takeoff_modes=(px4_custom_mode(4, 2), px4_custom_mode(4, 3)))   # AUTO.TAKEOFF, AUTO.LOITER
 
 PROFILES = {"ardupilot": ARDUPILOT, "px4": PX4}
 

@@ -69,7 +69,7 @@ def set_mode(r: "Runner", now: float, est) -> Output:
         return Output(r.zero("mode ok") if p.prestream_s else None, Event.MODE_OK)
     sp = r.zero(f"pre-stream for {p.control_mode_name}") if p.prestream_s else None
     if r.in_phase(now) >= p.prestream_s:
-        r.command(now, CMD_MODE, p.set_mode_params(p.control_mode), retry_refused=True)
+        r.request_mode(now, p.control_mode)
     if r.timed_out(now, r.cfg.failsafe.phase_timeout_s):
         return Output(None, Event.GIVE_UP)
     return Output(sp)
@@ -121,7 +121,7 @@ def takeoff(r: "Runner", now: float, est) -> Output:
             return Output(None, Event.AIRBORNE)
         t0 = r.pm.setdefault("restream_t", now)
         if now - t0 >= p.prestream_s:
-            r.command(now, CMD_MODE, p.set_mode_params(p.control_mode), retry_refused=True)
+            r.request_mode(now, p.control_mode)
         return Output(r.zero(f"pre-stream for {p.control_mode_name}"))
     if r.pm.get("restream_t") is not None:
         return Output(r.zero(f"pre-stream for {p.control_mode_name}"))
@@ -132,6 +132,7 @@ def takeoff(r: "Runner", now: float, est) -> Output:
         params = (0, 0, 0, math.nan, math.nan, math.nan, home + m.takeoff_alt_m)
     else:
         params = (0, 0, 0, 0, 0, 0, m.takeoff_alt_m)
+    r.our_modes.update(p.takeoff_modes)     # PX4: AUTO.TAKEOFF, then AUTO.LOITER
     r.command(now, CMD_TAKEOFF, params, retry_refused=True)
     return Output(None)
 
@@ -197,8 +198,7 @@ def land(r: "Runner", now: float, est) -> Output:
     if r.landed(now):
         return Output(None, Event.LANDED)
     action = "rtl" if r.cfg.mission.end_action == "rtl" else "land"
-    r.command(now, CMD_MODE, r.profile.set_mode_params(r.profile.modes[action]),
-                  retry_refused=True)
+    r.request_mode(now, r.profile.modes[action])
     if r.timed_out(now, r.cfg.failsafe.phase_timeout_s * 2):
         return Output(None, Event.GIVE_UP)
     return Output(None)
@@ -234,7 +234,7 @@ def failsafe(r: "Runner", now: float, est) -> Output:
     if r.vehicle.armed():
         mode = r.profile.modes["rtl" if action == "rtl" else "land"]
         if (r.vehicle.mode() or 0) != mode:
-            r.command(now, CMD_MODE, r.profile.set_mode_params(mode), retry_refused=True)
+            r.request_mode(now, mode)
     return Output(None)
 
 

@@ -115,6 +115,9 @@ class Runner:
         self.last_heartbeat_sent = -math.inf
         self.no_state_since: float | None = None
         self.hb_lost = False
+        self.reboots_seen = 0
+        self.our_modes: set = set()             # modes we asked for (DO_SET_MODE, take-off)
+        self.yielded = ""                       # why we handed over for good ("" = not)
         self.last_output = Output(None)
         self._link_seen = (0, 0)
         self.setup = {"streams_t": -math.inf, "streams_tries": 0, "param": "read",
@@ -231,22 +234,52 @@ class Runner:
     def _supervise(self, now: float, est) -> list:
         events = []
         if self.stop_reason:
-            events.append((Event.STOP if self.service else Event.FAILSAFE, self.stop_reason))
-        hb_age = self.vehicle.heartbeat_age(now)
-        if self.phase is not Phase.CONNECT and hb_age > self.cfg.failsafe.heartbeat_timeout_s:
+            # SIGTERM (systemd, a process manager) stops at once: hold, exit.
+            # SIGINT in amm fly is the operator's abort: stop, then the action.
+            stop = self.service or self.stop_reason == "SIGTERM"
+            events.append((Event.STOP if stop else Event.FAILSAFE, self.stop_reason))
+        # Liveness is anything from the autopilot: on a lossy link the 1 Hz
+        # heartbeat can miss three in a row while telemetry still arrives.
+        age = self.vehicle.link_age(now)
+        if self.phase is not Phase.CONNECT and age > self.cfg.failsafe.heartbeat_timeout_s:
             if not self.hb_lost:
                 self.hb_lost = True
                 self.estimator.reset()          # never fly on pre-loss data
                 self.servos.force_resend()
-                events.append((Event.FAILSAFE, f"autopilot heartbeat lost ({hb_age:.1f} s)"))
-        elif self.hb_lost and hb_age < 1.0:
+                events.append((Event.FAILSAFE, f"autopilot heartbeat lost ({age:.1f} s)"))
+        elif self.hb_lost and self.vehicle.heartbeat_age(now) < 1.0:
             self.hb_lost = False
             self.note("autopilot heartbeat back; not resuming the trajectory")
+        if self.vehicle.reboots != self.reboots_seen:
+            self.reboots_seen = self.vehicle.reboots
+            self.estimator.reset()              # a new boot: a new local frame
+            self.servos.force_resend()
+            events.append((Event.FAILSAFE, f"autopilot rebooted ({self.vehicle.last_reboot})"))
         if self.phase in COMMANDING or (self.service and self.phase is Phase.FAILSAFE):
             events += self._supervise_control(now, est)
+        elif not self.service and self.phase in (Phase.TAKEOFF, Phase.LAND, Phase.FAILSAFE):
+            events += self._supervise_handover(now)
         if self.phase in COMMANDING or self.phase is Phase.TAKEOFF:
             events += self._supervise_state(now, est)
         return events
+
+    def _supervise_handover(self, now: float) -> list:
+        """The pilot or a GCS chose a mode we did not ask for while the vehicle
+        is armed (taking off, landing, in a failsafe): from now on we command
+        nothing at all (no mode, no setpoint), so we never fight them."""
+        mode = self.vehicle.mode()
+        if self.yielded or mode is None or self.profile is None or not self.vehicle.armed() \
+                or self.hb_lost or self.vehicle.heartbeat_age(now) > 1.0:
+            return []
+        if self.profile.is_control_mode(mode) or mode in self.our_modes or \
+                (self.phase is Phase.TAKEOFF and mode in self.profile.takeoff_modes):
+            return []
+        reason = f"mode changed to {mode} by the pilot or GCS"
+        self.yielded = reason
+        if self.phase is Phase.TAKEOFF:
+            return [(Event.FAILSAFE, reason)]
+        self.record_failsafe(now, reason + "; yielding")
+        return []
 
     def _supervise_control(self, now: float, est) -> list:
         """Control handed to us (GUIDED/OFFBOARD, armed) and taken back."""
@@ -256,9 +289,13 @@ class Runner:
                 return []
             return [(Event.MODE_LOST if self.service else Event.FAILSAFE, "disarmed")]
         reason = f"mode changed to {mode} by the pilot or GCS"
+        if not self.service:
+            self.yielded = reason               # for good: we never take it back
         return [(Event.MODE_LOST if self.service else Event.FAILSAFE, reason)]
 
     def _supervise_state(self, now: float, est) -> list:
+        if self.yielded:
+            return []
         if est.state is None:
             if self.no_state_since is None:
                 self.no_state_since = now
@@ -266,16 +303,29 @@ class Runner:
                 return [(Event.FAILSAFE, f"telemetry: {est.reason}")]
             return []
         self.no_state_since = None
+        if self.phase is Phase.TAKEOFF:
+            return []
+        # Where we would be after braking (lookahead along the velocity), so
+        # the stop happens at the fence, not a braking distance beyond it.
+        ahead = geofence.ahead(est.state.pos_enu, est.state.vel_enu, self.cfg.geofence)
         h = self.core.forward(self.q_of(est.state))
-        for what, point in (("vehicle", est.state.pos_enu), ("end effector", h)):
+        h_ahead = tuple(a + (b - c) for a, b, c in zip(h, ahead, est.state.pos_enu))
+        for what, point in (("vehicle", ahead), ("end effector", h_ahead)):
             why = geofence.outside(point, self.cfg.geofence)
-            if why and self.phase is not Phase.TAKEOFF:
+            if why:
                 return [(Event.FAILSAFE, f"geofence: {what} {why}")]
         return []
+
+    def record_failsafe(self, now: float, reason: str) -> None:
+        """A failsafe event that does not change the phase (already stopping)."""
+        self.tally.failsafes.append(FailsafeRecord(now, reason, self.phase.value))
+        self.note(f"{self.phase.value}: {reason}")
 
     def _apply(self, event: Event, now: float, reason: str = "") -> None:
         new = next_phase(self.table, self.phase, event)
         if new is self.phase:
+            if event is Event.FAILSAFE and reason.startswith("autopilot rebooted"):
+                self.record_failsafe(now, reason)    # reported even while stopping
             return
         old = self.phase
         self.phase, self.phase_t0, self.pm = new, now, {}
@@ -335,8 +385,16 @@ class Runner:
     def hold_arm_posture(self, now: float) -> None:
         self.q_arm = servo.clamp_posture(self.cfg.mission.arm_posture_rad, self.cfg.servos.joints)
 
+    def request_mode(self, now: float, custom_mode: int) -> None:
+        """DO_SET_MODE to ``custom_mode`` (acknowledged, retried); remembered as ours."""
+        self.our_modes.add(custom_mode)
+        self.command(now, mavlink.MAV_CMD_DO_SET_MODE, self.profile.set_mode_params(custom_mode),
+                     retry_refused=True)
+
     def command(self, now: float, command: int, params, retry_refused: bool = False) -> None:
         """Send ``command`` until acknowledged; resend a refused one after the retry period."""
+        if self.yielded:
+            return                      # the pilot has the vehicle: no commands at all
         if retry_refused:
             result = self.commands.result(command)
             p = self.commands.pending.get(command)
@@ -363,7 +421,7 @@ class Runner:
                 self.link.set_source_system(self.cfg.link.target_system or 1)
                 self._send_heartbeat(now)
             return
-        sp = out.setpoint
+        sp = out.setpoint if not self.yielded else None
         # After a heartbeat loss only zero velocity may leave (it is always safe).
         if sp is not None and (not self.hb_lost or sp.vel_flu == (0.0, 0.0, 0.0)):
             yaw = est.state.yaw_enu if est.state is not None else math.nan
@@ -444,6 +502,10 @@ class Runner:
             "setpoints_sent": self.tally.setpoints_sent,
             "servo_commands": self.tally.servo_commands,
             "servo_refused": self.tally.servo_refused,
+            "link_bad_frames": self.link.stats.bad_frames,
+            "link_msgs_received": self.link.stats.msgs_received,
+            "telemetry_rejected": self.estimator.rejected,
+            "autopilot_reboots": self.vehicle.reboots,
             "timeout_param": self.tally.timeout_param,
             "elapsed_s": elapsed,
         }

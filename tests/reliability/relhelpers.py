@@ -1,0 +1,164 @@
+"""Helpers for the reliability tests: flights of the real companion against
+sitl_mock with faults injected, in lockstep (deterministic) or over sockets.
+
+Not a conftest.py: several test folders share the tree. Sockets only on
+127.0.0.1, port 0.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass, field
+
+from pymavlink import mavutil
+
+from companion import app
+from companion.clock import ManualClock
+from companion.config import load_config
+from companion.lockstep import LockstepLink
+from companion.mission import MISSION
+from companion.rate import RateScheduler
+from companion.runner import Runner
+
+SP = "SET_POSITION_TARGET_LOCAL_NED"
+
+
+def fast_mock(profile="ardupilot", **faults):
+    """The mock's config with a fast boot and the given ``faults`` section values."""
+    from sitl_mock import load_config as mock_load, with_changes
+    cfg = with_changes(mock_load(), "autopilot", profile=profile, origin_delay_s=1.0, prearm_delay_s=2.0)
+    if faults:
+        cfg = with_changes(cfg, "faults", **faults)
+    return cfg
+
+
+def mission(name="missions/short.toml", **sections):
+    """A companion config with ``section={key: value}`` replacements."""
+    cfg = load_config(name)
+    for sec, values in sections.items():
+        cfg = dataclasses.replace(cfg, **{sec: dataclasses.replace(getattr(cfg, sec), **values)})
+    return cfg
+
+
+class RecordingLink(LockstepLink):
+    """A LockstepLink that keeps every message it sent, with the clock time."""
+
+    def __init__(self, *a, **kw):
+        super().__init__(*a, **kw)
+        self.sent: list = []
+
+    def send(self, msg) -> bool:
+        self.sent.append((self.clock.now(), msg))
+        return super().send(msg)
+
+
+@dataclass
+class Flight:
+    runner: Runner
+    lk: object
+    link: RecordingLink
+    truth: list = field(default_factory=list)     # (t, Status) each cycle
+    phases: list = field(default_factory=list)    # (t, phase) on each change
+
+    @property
+    def summary(self) -> dict:
+        return self.runner.summary()
+
+    def setpoints(self, after=-math.inf, before=math.inf):
+        return [(t, m) for t, m in self.link.sent if m.get_type() == SP and after < t < before]
+
+    def commands(self, command=None, after=-math.inf):
+        return [(t, m) for t, m in self.link.sent if m.get_type() == "COMMAND_LONG"
+                and (command is None or m.command == command) and t > after]
+
+    def phase_time(self, phase: str) -> float | None:
+        return next((t for t, p in self.phases if p == phase), None)
+
+    def speed_at(self, t: float) -> float:
+        st = min(self.truth, key=lambda x: abs(x[0] - t))[1]
+        return math.sqrt(sum(v * v for v in st.vel_ned))
+
+
+def moving(msg) -> bool:
+    return (msg.vx, msg.vy, msg.vz, msg.yaw_rate) != (0.0, 0.0, 0.0, 0.0)
+
+
+def fly(cfg, mock_cfg=None, *, faults=False, until_s=300.0, at=(), table=MISSION,
+        each=None) -> Flight:
+    """Fly ``cfg`` against the mock in lockstep, calling ``fn(lk, runner)`` once at
+    each ``(t, fn)`` in ``at`` (clock seconds) and ``each(flight)`` every cycle."""
+    from sitl_mock import Lockstep
+    lk = Lockstep(mock_cfg or fast_mock(), faults=faults)
+    clock = ManualClock()
+    link = RecordingLink(lk, clock, cfg.link.source_component)
+    runner = Runner(cfg, app.make_core(cfg), link, clock, table=table)
+    f = Flight(runner, lk, link)
+    sched = RateScheduler(clock, cfg.rate.control_hz)
+    pending = sorted(at, key=lambda x: x[0])
+    last = clock.now()
+    phase = None
+    while not runner.finished and clock.now() < until_s:
+        sched.wait()
+        now = clock.now()
+        while pending and pending[0][0] <= now:
+            pending.pop(0)[1](lk, runner)
+        link.push(lk.step(now - last))
+        last = now
+        runner.step()
+        f.truth.append((now, lk.autopilot.status()))
+        if runner.phase.value != phase:
+            phase = runner.phase.value
+            f.phases.append((now, phase))
+        if each is not None:
+            each(f)
+    return f
+
+
+def fly_until_phase(cfg, mock_cfg, phase: str, then, each=None, **kw) -> Flight:
+    """Fly; the first cycle in ``phase`` (+ ``then[0]`` s) calls ``then[1](lk, runner)``."""
+    delay, fn = then
+    state = {"t": None, "done": False}
+    also = each
+
+    def each(f):
+        if also is not None:
+            also(f)
+        if state["done"]:
+            return
+        if state["t"] is None and f.runner.phase.value == phase:
+            state["t"] = f.runner.clock.now()
+        if state["t"] is not None and f.runner.clock.now() >= state["t"] + delay:
+            state["done"] = True
+            state["fired_at"] = f.runner.clock.now()
+            fn(f.lk, f.runner)
+
+    f = fly(cfg, mock_cfg, each=each, **kw)
+    f.fired_at = state.get("fired_at")
+    return f
+
+
+# --- over sockets -----------------------------------------------------------------
+
+def one_json(stdout: str) -> dict:
+    lines = [line for line in stdout.splitlines() if line.strip()]
+    assert len(lines) == 1, stdout
+    return json.loads(lines[0])
+
+
+def tlog_messages(path):
+    log = mavutil.mavlink_connection(str(path), dialect="ardupilotmega")
+    out = []
+    while True:
+        m = log.recv_match()
+        if m is None:
+            log.close()
+            return out
+        out.append(m)
+
+
+def write_mission(tmp_path, text: str, base="missions/short.toml", name="m.toml"):
+    p = tmp_path / name
+    p.write_text(f'base = "{base}"\n' + text)
+    return p
