@@ -24,6 +24,7 @@ from companion import app
 from companion.config import load_config
 from companion.flightlog import CycleCsv, TlogWriter
 from companion.link import Link, LinkConfigError, parse_url
+from companion.notify import Notifier
 from companion.params import ConfigError
 from companion.runner import Runner
 
@@ -116,12 +117,18 @@ def fly(cfg, core, endpoint, args, duration: float) -> int:
     until = clock.now() + 2 * fs.healthy_timeout_s + duration + 8 * fs.phase_timeout_s \
         + fs.arm_attempts * fs.arm_retry_interval_s
     sched = None
+    notifier = Notifier()                   # a no-op unless started by systemd
     try:
         link.open()
         sched = app.run(runner, clock, cfg.rate.control_hz, until, progress)
+        if runner.stop_reason == "SIGTERM":
+            # Stopped at once (zero velocity sent; the autopilot holds): exit
+            # within a cycle or two, so no plots.
+            notifier.stopping("stopping: SIGTERM, vehicle left holding")
     except KeyboardInterrupt:
         app.stderr_note(clock.now(), "interrupted twice: stopping now")
     finally:
+        notifier.close()
         app.restore_signals(old)
         link.close()
         tlog.close()
@@ -133,7 +140,8 @@ def fly(cfg, core, endpoint, args, duration: float) -> int:
     summary["settle_s"] = cfg.mission.settle_s
     summary["profile"] = runner.profile.name if runner.profile else None
     summary["out"] = str(out)
-    summary["files"] = save_plots(cfg, runner, out) + [str(out / "flight.tlog"), str(out / "cycles.csv")]
+    plots = save_plots(cfg, runner, out) if runner.stop_reason != "SIGTERM" else []
+    summary["files"] = plots + [str(out / "flight.tlog"), str(out / "cycles.csv")]
     ok = summary["completed"] and summary["landed"]
     app.stderr_note(clock.now(), f"{'mission completed, landed' if ok else 'mission NOT completed'}; "
                     f"rms error {fmt_cm(summary['rms_error_m'])}, max {fmt_cm(summary['max_error_m'])}")

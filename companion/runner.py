@@ -324,8 +324,8 @@ class Runner:
     def _apply(self, event: Event, now: float, reason: str = "") -> None:
         new = next_phase(self.table, self.phase, event)
         if new is self.phase:
-            if event is Event.FAILSAFE and reason.startswith("autopilot rebooted"):
-                self.record_failsafe(now, reason)    # reported even while stopping
+            if event is Event.FAILSAFE and reason.startswith("autopilot "):
+                self.record_failsafe(now, reason)    # lost / rebooted: reported even while stopping
             return
         old = self.phase
         self.phase, self.phase_t0, self.pm = new, now, {}

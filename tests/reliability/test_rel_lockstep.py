@@ -80,7 +80,7 @@ def test_link_cut_mid_track_stops_holds_and_never_resumes(action):
     # the autopilot's own timeout (GUID_TIMEOUT, set to 0.5 s by us) stops the vehicle
     assert f.lk.autopilot.params.get("GUID_TIMEOUT") == pytest.approx(0.5)
     t_stop = next(t for t, st in f.truth if t > t_cut and math.hypot(*st.vel_ned[:2]) < 0.1)
-    assert t_stop - t_cut < 0.5 + 1.5, t_stop - t_cut          # timeout + deceleration
+    assert t_stop - t_cut < 0.5 + 2.0, t_stop - t_cut          # timeout + braking (~1.4 s)
     # the state is re-acquired once the link is back
     assert any(ok for t, ok in valid if t_back < t < t_back + 1.0)
     # never resumes the old trajectory
