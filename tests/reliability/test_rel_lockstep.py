@@ -234,3 +234,20 @@ def test_end_effector_outside_the_fence_stops_too():
     f = fly(cfg, fast_mock())
     fs = f.summary["failsafes"][0]
     assert fs["reason"].startswith("geofence: end effector"), fs
+
+
+# --- 2. (lockstep twin of the socket test) loss + delay ------------------------------------
+
+@pytest.mark.timeout(60)
+def test_short_mission_completes_under_30pct_loss_and_100ms_delay_lockstep():
+    """Deterministic twin of the saddle-over-UDP test (the short mission, 15 s).
+    With a heartbeat-only liveness test this flight failsafes: three 1 Hz
+    heartbeats in a row are lost at 30 % while telemetry still arrives."""
+    cfg = mission()
+    clean = fly(cfg, fast_mock()).summary
+    f = fly(cfg, fast_mock(loss=0.3, delay_s=0.1, jitter_s=0.05), faults=True)
+    s = f.summary
+    assert s["completed"] and s["landed"] and s["failsafes"] == [], s["failsafes"]
+    assert f.lk.down.stats["lost"] > 0.25 * f.lk.down.stats["in"]
+    assert s["rms_error_m"] < 3 * clean["rms_error_m"]
+    finite_setpoints(f)
