@@ -156,28 +156,36 @@ def test_reboot_seen_from_the_boot_clock_going_back():
 
 # --- 5. pilot takes control ------------------------------------------------------------
 
+PILOT = {"ardupilot": ("missions/short.toml", "LOITER", 5),
+         "px4": ("missions/saddle_px4.toml", "POSCTL", 3 << 16)}
+
+
+@pytest.mark.parametrize("profile", ["ardupilot", "px4"])
 @pytest.mark.parametrize("when", ["track", "land"])
 @pytest.mark.timeout(60)
-def test_pilot_takes_control_no_setpoint_after_that_heartbeat_no_fight(when):
-    cfg = mission()
+def test_pilot_takes_control_no_setpoint_after_that_heartbeat_no_fight(when, profile):
+    name, mode_name, custom_mode = PILOT[profile]
+    cfg = mission(name, mission={"duration_s": 15.0, "settle_s": 5.0, "hold_s": 1.0})
     seen = {}
 
     def each(f):
         hb = f.runner.vehicle.heartbeat
-        if "t_hb" not in seen and hb is not None and hb.custom_mode == 5:
+        if "t_hb" not in seen and hb is not None and hb.custom_mode == custom_mode \
+                and when in f.runner.tally.phases:            # (PX4 boots in POSCTL)
             seen["t_hb"] = f.runner.clock.now()       # the cycle that read that heartbeat
 
-    f = fly_until_phase(cfg, fast_mock(), when,
-                        (3.0 if when == "track" else 0.5, lambda lk, r: lk.autopilot.pilot_mode("LOITER", lk.t)),
-                        each=each)
+    f = fly_until_phase(cfg, fast_mock(profile), when,
+                        (3.0 if when == "track" else 0.5,
+                         lambda lk, r: lk.autopilot.pilot_mode(mode_name, lk.t)),
+                        each=each, until_s=200.0)
     t_hb = seen["t_hb"]
-    # no setpoint from the cycle that saw the LOITER heartbeat on
+    # no setpoint from the cycle that saw the pilot's heartbeat on
     assert f.setpoints(after=t_hb - 1e-9) == []
-    # no mode command after it: we do not switch back (nor to LAND)
+    # no mode command after it: we do not switch back (nor to LAND), ever
     assert f.commands(176, after=t_hb - 1e-9) == []
-    assert f.lk.autopilot.status().mode == "LOITER"
+    assert f.lk.autopilot.status().mode == mode_name
     s = f.summary
-    assert any(x["reason"].startswith("mode changed to 5") for x in s["failsafes"])
+    assert any(x["reason"].startswith(f"mode changed to {custom_mode}") for x in s["failsafes"])
     assert not s["completed"]
 
 
@@ -215,15 +223,26 @@ def test_runtime_fence_stops_the_vehicle_at_the_fence(lookahead):
     cfg = mission(trajectory=FAST, mission={"duration_s": 20.0, "settle_s": 5.0, "shift_to_start": True},
                   geofence={"min_enu_m": (fence_x, -10.0, 0.0), "max_enu_m": (10.0, 10.0, 8.0),
                             "lookahead_s": lookahead})
-    f = fly(cfg, fast_mock())
+    ee = []                                       # end effector from the companion's estimate
+
+    def each(f):
+        r = f.runner
+        est = r.estimator.estimate(r.clock.now())
+        if est.state is not None:
+            ee.append(r.core.forward(r.q_of(est.state))[0])
+
+    f = fly(cfg, fast_mock(), each=each)
     s = f.summary
     fs = s["failsafes"][0]
-    assert fs["reason"].startswith("geofence:") and fs["phase"] == "track", fs
-    x_min = min(st.pos_ned[1] for t, st in f.truth if t > fs["time"] - 5)     # east = ENU x
+    assert fs["reason"].startswith("geofence: end effector") and fs["phase"] == "track", fs
+    vehicle_x = min(st.pos_ned[1] for _t, st in f.truth)        # east = ENU x
     if lookahead > 0:
-        assert x_min >= fence_x - 0.05, x_min
+        # stopped at the fence: the end effector (the arm reaches ~0.5 m
+        # ahead of the vehicle here) and the vehicle stay inside
+        assert min(ee) >= fence_x and vehicle_x >= fence_x, (min(ee), vehicle_x)
     else:
-        assert x_min < fence_x - 0.1, x_min                    # without lookahead it overshoots
+        # without the lookahead the braking distance (~0.7 m at 1 m/s) is flown outside
+        assert min(ee) < fence_x - 0.5, min(ee)
     assert s["landed"]
 
 
