@@ -530,6 +530,8 @@ class Autopilot:
             self.phase = "flying"            # PX4 OFFBOARD takes off on its setpoints
         if not self.armed or (tr.landed and self.phase not in ("flying",)) or \
                 self.phase == "takeoff_spool":
+            if not self._is_ap:
+                self.last_sp_s = t           # PX4: the stream is alive (COM_OF_LOSS_T), armed or not
             return []                        # ArduPilot on the ground: ignored until a take-off
         if self.phase == "takeoff":
             self.phase = "flying"            # a new target ends the take-off (ArduPilot)
