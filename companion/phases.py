@@ -201,6 +201,10 @@ def land(r: "Runner", now: float, est) -> Output:
     r.request_mode(now, r.profile.modes[action])
     if r.timed_out(now, r.cfg.failsafe.phase_timeout_s * 2):
         return Output(None, Event.GIVE_UP)
+    # PX4 leaves OFFBOARD for its loss failsafe if the stream stops before
+    # the mode change took effect (slow on a lossy link): keep holding.
+    if r.profile.prestream_s and r.profile.is_control_mode(r.vehicle.mode() or 0):
+        return Output(r.zero(f"hold until {action} is engaged"))
     return Output(None)
 
 

@@ -32,6 +32,7 @@ DETECT_S = {
     "nan": 0.5 + 0.1,
 }
 LINK_ONLY = ("none", "loss", "dup_corrupt")
+PILOT_MODES = {"ardupilot": ("LOITER", "LAND"), "px4": ("POSCTL", "AUTO.LAND")}
 
 
 def rss_mb() -> float:
@@ -47,6 +48,7 @@ def plan(rng: random.Random) -> dict:
     elif kind == "dup_corrupt":
         link = dict(duplicate=rng.uniform(0.0, 0.3), corrupt=rng.uniform(0.0, 0.1))
     return {"kind": kind, "link": dict(link, seed=rng.randrange(1 << 20)),
+            "profile": rng.choice(["ardupilot", "ardupilot", "px4"]),
             "phase": rng.choice(["goto_start", "track", "track", "track", "hold"]),
             "offset": rng.uniform(0.0, 0.8), "cut_s": rng.uniform(1.0, 8.0)}
 
@@ -65,7 +67,7 @@ def inject(p: dict, state: dict):
                 elif kind == "reboot":
                     lk.autopilot.reboot(lk.t)
                 elif kind == "pilot":
-                    lk.autopilot.pilot_mode("LOITER", lk.t)
+                    lk.autopilot.pilot_mode(PILOT_MODES[p["profile"]][0], lk.t)
                 elif kind in ("stale", "nan"):
                     lk.autopilot.fail_estimate(kind, lk.t)
             return
@@ -76,7 +78,7 @@ def inject(p: dict, state: dict):
             lk.down.restore()
         if p["kind"] == "pilot" and now >= t + 3.0 and not state.get("landing"):
             state["landing"] = True                    # the pilot then lands it
-            lk.autopilot.pilot_mode("LAND", lk.t)
+            lk.autopilot.pilot_mode(PILOT_MODES[p["profile"]][1], lk.t)
     return each
 
 
@@ -85,21 +87,26 @@ def inject(p: dict, state: dict):
 def test_soak_random_faults_no_crash_no_growth_no_missed_failsafe():
     rng = random.Random(20261213)
     # hold 3 s: a fault injected in the hold (<= 0.8 s in) is detected before landing starts
-    cfg = mission(failsafe={"phase_timeout_s": 20.0}, mission={"hold_s": 3.0})
+    cfgs = {name: mission(path, failsafe={"phase_timeout_s": 20.0},
+                          mission={"hold_s": 3.0, "duration_s": 15.0, "settle_s": 5.0})
+            for name, path in (("ardupilot", "missions/short.toml"), ("px4", "missions/saddle_px4.toml"))}
     t_wall = time.monotonic()
     sim_s = 0.0
     counts: dict = {}
+    profiles: dict = {}
     caught = 0
     rss0 = None
     n = 0
     while sim_s < SIM_TARGET_S and time.monotonic() - t_wall < WALL_BUDGET_S:
         p = plan(rng)
         state: dict = {}
-        f = fly(cfg, fast_mock(**p["link"]), faults=True, each=inject(p, state), until_s=400.0)
+        f = fly(cfgs[p["profile"]], fast_mock(p["profile"], **p["link"]), faults=True,
+                each=inject(p, state), until_s=400.0)
         n += 1
         s = f.summary
         sim_s += f.runner.clock.now()
         counts[p["kind"]] = counts.get(p["kind"], 0) + 1
+        profiles[p["profile"]] = profiles.get(p["profile"], 0) + 1
         where = f"mission {n}: {p} -> {s['phases']} {s['failsafes']}"
         assert f.runner.finished, where
         for _t, m in f.setpoints():
@@ -122,6 +129,6 @@ def test_soak_random_faults_no_crash_no_growth_no_missed_failsafe():
     growth = rss_mb() - rss0 if rss0 is not None else 0.0
     wall = time.monotonic() - t_wall
     print(f"\nsoak: {n} missions, {sim_s / 60:.1f} simulated min in {wall:.1f} s wall; faults {counts}; "
-          f"{caught} failsafes caught, 0 missed; RSS growth after warm-up {growth:.1f} MB "
+          f"profiles {profiles}; {caught} failsafes caught, 0 missed; RSS growth after warm-up {growth:.1f} MB "
           f"(bound {RSS_BOUND_MB} MB)")
     assert n >= 20 and growth < RSS_BOUND_MB
