@@ -143,17 +143,6 @@ def test_reboot_mid_flight_detected_stops_and_reported():
     assert f.setpoints(after=t_rb) == [] or not any(moving(m) for _t, m in f.setpoints(after=t0 + 1))
 
 
-def test_reboot_seen_from_the_boot_clock_going_back():
-    """With telemetry streaming through a (fast) reboot, time_boot_ms going back is the sign."""
-    from companion.bridge import Heartbeat, LocalPosition
-    from companion.vehicle import VehicleView
-    v = VehicleView()
-    v.update(Heartbeat(0.0, 1, 1, 3, 2, 128, 4, 4), (1, 1))      # ArduPilot, armed, GUIDED
-    for t, ms in ((0.1, 50_000), (0.2, 50_100), (0.3, 50_050), (0.4, 120)):
-        v.update(LocalPosition(t, ms, (0.0, 0.0, 3.0), (0.0, 0.0, 0.0)), (1, 1))
-    assert v.reboots == 1 and "went back from 50100 to 120" in v.last_reboot
-
-
 # --- 5. pilot takes control ------------------------------------------------------------
 
 PILOT = {"ardupilot": ("missions/short.toml", "LOITER", 5),

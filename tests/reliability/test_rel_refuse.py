@@ -18,7 +18,8 @@ from tests.reliability.relhelpers import write_mission
 def test_mission_leaving_the_fence_refused_before_anything_is_sent(proc, mock_server, tmp_path, fence):
     srv = mock_server(speedup=1.0)
     m = write_mission(tmp_path, f"[geofence]\n{fence}\n")
-    p = proc(["fly", "--connect", f"udpout:127.0.0.1:{srv.port}", "--mission", str(m), "--json"])
+    p = proc(["fly", "--connect", f"udpout:127.0.0.1:{srv.port}", "--mission", str(m), "--json",
+              "--out", str(tmp_path / "out")])
     rc, out = p.finish(30)
     assert rc == 2 and out == ""
     msg = "\n".join(p.lines)
