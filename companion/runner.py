@@ -5,11 +5,15 @@ Theory of operation. :meth:`Runner.step` is one cycle:
 1. drain the link (non-blocking) and decode every message (bridge);
 2. update what we know: the autopilot (:mod:`companion.vehicle`) and the
    state estimate (:mod:`companion.estimator`);
-3. supervise: SIGINT/SIGTERM, heartbeat loss, telemetry loss or non-finite
-   data for longer than the timeout, the pilot changing the mode, an
-   unexpected disarm, the geofence. Each becomes an event, and the mission
-   table (:mod:`companion.mission`) gives the next phase *before* anything
-   is sent, so no setpoint leaves after the heartbeat that revoked control;
+3. supervise: SIGINT/SIGTERM, the autopilot lost (nothing at all heard from
+   it: a lossy link loses heartbeats in runs while telemetry flows), an
+   autopilot reboot (its boot clock going back, or back disarmed after a
+   silence in the air), telemetry loss or non-finite data for longer than
+   the timeout, the pilot changing the mode, an unexpected disarm, the
+   geofence (checked ahead along the velocity). Each becomes an event, and
+   the mission table (:mod:`companion.mission`) gives the next phase
+   *before* anything is sent, so no setpoint leaves after the heartbeat
+   that revoked control;
 4. run the current phase's behaviour (:mod:`companion.phases`, one small
    function per phase), which returns an ``Output`` (the setpoint or None,
    and maybe an event); the tracking behaviour calls the pure controller;
@@ -25,9 +29,12 @@ when it lasts longer than ``failsafe.telemetry_timeout_s``.
 Failsafe behaviour: zero velocity for a few cycles (so the vehicle is not
 left on an old velocity even before the autopilot's own timeout), then the
 configured action (land, RTL, or hold in place) once the autopilot is
-reachable. After a heartbeat loss the estimate is discarded and the old
-trajectory is never resumed. When the pilot took the mode away, nothing
-more is sent at all: we do not fight the pilot.
+reachable. After a heartbeat loss or a reboot the estimate is discarded and
+the old trajectory is never resumed. When the pilot took the mode away (or,
+while taking off, landing or in a failsafe, chose any mode we did not ask
+for), nothing more is sent at all for the rest of the run (``yielded``): we
+do not fight the pilot. SIGTERM stops at once (one zero-velocity setpoint,
+the autopilot holds); SIGINT in ``amm fly`` is a failsafe with its action.
 """
 
 from __future__ import annotations

@@ -44,10 +44,10 @@ def finite_setpoints(f):
 
 # --- 1. link cut mid-track ----------------------------------------------------------
 
-@pytest.mark.parametrize("action", ["land", "hold"])
+@pytest.mark.parametrize("action, timeout", [("land", 0.5), ("hold", 0.5), ("land", 0.25)])
 @pytest.mark.timeout(60)
-def test_link_cut_mid_track_stops_holds_and_never_resumes(action):
-    cfg = mission(trajectory=FAST, failsafe={"action": action},
+def test_link_cut_mid_track_stops_holds_and_never_resumes(action, timeout):
+    cfg = mission(trajectory=FAST, failsafe={"action": action, "telemetry_timeout_s": timeout},
                   mission={"duration_s": 20.0, "settle_s": 5.0})
     valid = []                                   # (t, estimate valid) every cycle
     state = {}
@@ -65,7 +65,6 @@ def test_link_cut_mid_track_stops_holds_and_never_resumes(action):
     f = fly(cfg, fast_mock(), faults=True, each=each, until_s=400.0)
     t_cut, t_back = state["t_cut"], state["t_back"]
     s = f.summary
-    timeout = cfg.failsafe.telemetry_timeout_s
     # the vehicle was moving at ~1 m/s when the link died
     assert f.speed_at(t_cut) > 0.8
     # motion commands stop within one cycle of the detection (telemetry timeout)
