@@ -228,7 +228,12 @@ class Absurd:
         if rng.random() >= self.share:
             return
         x = lambda: rng.choice(self.EXTREMES + NONFINITE) if rng.random() < 0.6 else rng.uniform(-1e3, 1e3)  # noqa: E731
-        boot = rng.choice([last_boot_ms(runner) + rng.randint(1, 100), rng.randint(0, 2**32 - 1), 0])
+        # Mostly a plausible boot time: an absurd one (a jump, or 0) now reads as an
+        # autopilot reboot, which ends the mission in a failsafe at once (tested in
+        # tests/reliability); rarely, so the absurd *values* get enough flight time.
+        boot = last_boot_ms(runner) + rng.randint(1, 100)
+        if rng.random() < 0.02:
+            boot = rng.choice([rng.randint(0, 2**32 - 1), 0])
         link.push(frame(_ap_telemetry(rng, boot, (x(), x(), x()), (x(), x(), x()),
                                       (x(), x(), x(), x(), x(), x()))))
         self.n += 1
