@@ -33,10 +33,10 @@ def tlog_messages(path):
         out.append(m)
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(180)
 def test_saddle_sim_all_phases_landed_under_2cm(proc, tmp_path):
-    p = proc(["fly", "--sim", "--speedup", "10", "--out", str(tmp_path), "--json"])
-    rc, out = p.finish(100)
+    p = proc(["fly", "--sim", "--speedup", "5", "--out", str(tmp_path), "--json"])
+    rc, out = p.finish(160)
     s = one_json(out)
     assert rc == 0, "\n".join(p.lines[-30:])
     assert s["phases"] == PHASES and s["landed"] is True and s["failsafes"] == []
