@@ -238,7 +238,11 @@ def test_tcp_like_sitl_5760_with_a_dropped_connection(proc, mock_server, tmp_pat
     import socket as so
     speedup = 10.0
     srv = mock_server(speedup=speedup, endpoints=("tcpin:127.0.0.1:0",))
-    p = proc(["fly", "--connect", f"tcp:127.0.0.1:{srv.port}", "--mission", "short",
+    # Reopen after 2 s: the gap then always outlasts the telemetry failsafe
+    # (2 x 0.5 s); with the default 1 s the two raced and the test was flaky.
+    mission = tmp_path / "short_slow_reopen.toml"
+    mission.write_text('base = "missions/short.toml"\n[link]\nreconnect_interval_s = 2.0\n')
+    p = proc(["fly", "--connect", f"tcp:127.0.0.1:{srv.port}", "--mission", str(mission),
               "--speedup", str(speedup), "--out", str(tmp_path), "--json"])
     assert p.wait_line("goto_start -> track", 60), "\n".join(p.lines[-20:])
     time.sleep(0.2)
