@@ -54,6 +54,33 @@ def end_of_datagram(mav) -> bool:
     return True
 
 
+def decode(link, data: bytes, now: float, datagram: bool) -> list:
+    """Parse received bytes into ``(msg, now)`` pairs, counting and logging.
+
+    ``link`` has ``mav``, ``stats``, ``tlog`` and ``clock`` (the socket link and
+    the lockstep link alike). A frame refused for its signature is counted
+    apart from a corrupt one; a datagram is parsed on its own, so a partial
+    frame at its end is dropped and counted rather than swallowing the next.
+    """
+    stats, tlog = link.stats, link.tlog
+    stats.bytes_received += len(data)
+    out = []
+    for msg in link.mav.parse_buffer(data) or ():
+        if msg.get_type() == "BAD_DATA":
+            if getattr(msg, "reason", "") == "Invalid signature":
+                stats.unsigned_rejected += 1
+            else:
+                stats.bad_frames += 1
+            continue
+        stats.msgs_received += 1
+        if tlog is not None:
+            tlog.write(link.clock.unix_time(now), msg.get_msgbuf())
+        out.append((msg, now))
+    if datagram and end_of_datagram(link.mav):
+        stats.bad_frames += 1
+    return out
+
+
 class LinkConfigError(ValueError):
     """The connection string cannot be used."""
 
@@ -228,21 +255,7 @@ class Link:
             if not data:
                 break
             got += len(data)
-            now = self.clock.now()
-            self.stats.bytes_received += len(data)
-            for msg in self.mav.parse_buffer(data) or ():
-                if msg.get_type() == "BAD_DATA":
-                    if getattr(msg, "reason", "") == "Invalid signature":
-                        self.stats.unsigned_rejected += 1
-                    else:
-                        self.stats.bad_frames += 1
-                    continue
-                self.stats.msgs_received += 1
-                if self.tlog is not None:
-                    self.tlog.write(self.clock.unix_time(now), msg.get_msgbuf())
-                out.append((msg, now))
-            if self.endpoint.kind in ("udpin", "udpout", "udp") and end_of_datagram(self.mav):
-                self.stats.bad_frames += 1
+            out += decode(self, data, self.clock.now(), self.endpoint.kind in ("udpin", "udpout", "udp"))
         return out
 
     # --- send ---------------------------------------------------------------

@@ -13,7 +13,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion import app
 from companion.clock import ManualClock
-from companion.link import LinkStats, end_of_datagram
+from companion.link import LinkStats, decode
 from companion.mission import MISSION
 from companion.rate import RateScheduler
 from companion.runner import Runner
@@ -46,17 +46,7 @@ class LockstepLink:
         now = self.clock.now()
         out = []
         for data in chunks:
-            self.stats.bytes_received += len(data)
-            for msg in self.mav.parse_buffer(data) or ():
-                if msg.get_type() == "BAD_DATA":
-                    self.stats.bad_frames += 1
-                    continue
-                self.stats.msgs_received += 1
-                if self.tlog is not None:
-                    self.tlog.write(self.clock.unix_time(now), msg.get_msgbuf())
-                out.append((msg, now))
-            if end_of_datagram(self.mav):
-                self.stats.bad_frames += 1
+            out += decode(self, data, now, datagram=True)
         return out
 
     def send(self, msg) -> bool:
