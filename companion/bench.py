@@ -17,10 +17,10 @@ import scipy.linalg
 from companion.config import Config, load_config
 from companion.control import ControlConfig, control_step, reference_step
 
-# (module, what it measures): each has bench_figures(quick: bool) -> dict.
+# (name for --only, module, what it measures): each module has bench_figures(quick: bool) -> dict.
 SECTIONS = (
-    ("sitl_mock.bench", "mock autopilot lockstep speed"),
-    ("companion.bench_loop", "loop timing, latency and link budget"),
+    ("mock", "sitl_mock.bench", "mock autopilot lockstep speed"),
+    ("loop", "companion.bench_loop", "loop timing, latency, link budget, flown tracking error"),
 )
 BLOCK = 50  # calls timed together: perf_counter's own cost stays out of the figure
 
@@ -81,7 +81,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--config", default="default.toml")
     p.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
     p.add_argument("--quick", action="store_true", help="fewer repetitions (noisier)")
-    p.add_argument("--only", choices=["controller"] + [m.split(".")[-1] for m, _ in SECTIONS],
+    p.add_argument("--only", choices=["controller"] + [name for name, _m, _w in SECTIONS],
                    help="run one section")
     return p
 
@@ -93,8 +93,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.only in (None, "controller"):
         print("controller step (FK + J + J# + law + limiter) ...", file=sys.stderr)
         figures.update(controller_figures(cfg, args.quick))
-    for module, what in SECTIONS:
-        if args.only not in (None, module.split(".")[-1]):
+    for name, module, what in SECTIONS:
+        if args.only not in (None, name):
             continue
         try:
             mod = importlib.import_module(module)
