@@ -7,6 +7,7 @@ second module named ``conftest`` would shadow the mock tests' own
 
 from __future__ import annotations
 
+import json
 import socket
 
 import pytest
@@ -111,3 +112,23 @@ def mock_server():
     yield start
     for srv in made:
         srv.stop()
+
+
+def one_json(stdout: str) -> dict:
+    """The one JSON object a ``--json`` run must print on stdout."""
+    lines = [line for line in stdout.splitlines() if line.strip()]
+    assert len(lines) == 1, stdout
+    return json.loads(lines[0])
+
+
+def tlog_messages(path):
+    """Every message of a .tlog, read back with pymavlink as MAVExplorer would."""
+    from pymavlink import mavutil
+    log = mavutil.mavlink_connection(str(path), dialect="ardupilotmega")
+    out = []
+    while True:
+        m = log.recv_match()
+        if m is None:
+            log.close()
+            return out
+        out.append(m)

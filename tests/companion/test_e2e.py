@@ -2,35 +2,17 @@
 
 from __future__ import annotations
 
-import json
 import os
 import select
 import threading
 import time
 
 import pytest
-from pymavlink import mavutil
-from tests.companion.helpers import proc, mock_server  # noqa: F401 (fixtures)
+from tests.companion.helpers import mock_server, one_json, proc, tlog_messages  # noqa: F401 (fixtures)
 
 
 PHASES = ["connect", "wait_healthy", "set_mode", "arm", "takeoff", "goto_start", "track",
           "hold", "land", "done"]
-
-
-def one_json(stdout: str) -> dict:
-    lines = [l for l in stdout.splitlines() if l.strip()]
-    assert len(lines) == 1, stdout                 # exactly one object on stdout
-    return json.loads(lines[0])
-
-
-def tlog_messages(path):
-    log = mavutil.mavlink_connection(str(path), dialect="ardupilotmega")
-    out = []
-    while True:
-        m = log.recv_match()
-        if m is None:
-            return out
-        out.append(m)
 
 
 @pytest.mark.timeout(180)

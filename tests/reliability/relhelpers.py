@@ -8,11 +8,9 @@ Not a conftest.py: several test folders share the tree. Sockets only on
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 from dataclasses import dataclass, field
 
-from pymavlink import mavutil
 
 from companion import app
 from companion.clock import ManualClock
@@ -140,23 +138,6 @@ def fly_until_phase(cfg, mock_cfg, phase: str, then, each=None, **kw) -> Flight:
 
 
 # --- over sockets -----------------------------------------------------------------
-
-def one_json(stdout: str) -> dict:
-    lines = [line for line in stdout.splitlines() if line.strip()]
-    assert len(lines) == 1, stdout
-    return json.loads(lines[0])
-
-
-def tlog_messages(path):
-    log = mavutil.mavlink_connection(str(path), dialect="ardupilotmega")
-    out = []
-    while True:
-        m = log.recv_match()
-        if m is None:
-            log.close()
-            return out
-        out.append(m)
-
 
 def write_mission(tmp_path, text: str, base="missions/short.toml", name="m.toml"):
     p = tmp_path / name

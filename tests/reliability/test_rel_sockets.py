@@ -19,8 +19,8 @@ import time
 import pytest
 
 from companion.flightlog import CSV_FIELDS
-from tests.companion.helpers import proc, mock_server  # noqa: F401 (fixtures)
-from tests.reliability.relhelpers import SP, one_json, tlog_messages, write_mission
+from tests.companion.helpers import mock_server, one_json, proc, tlog_messages  # noqa: F401 (fixtures)
+from tests.reliability.relhelpers import SP, write_mission
 
 SPEEDUP = 10.0
 FAST = """
