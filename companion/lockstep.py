@@ -63,6 +63,29 @@ class LockstepLink:
         self.up = False
 
 
+def run_lockstep(runner, lk, link, clock, until_s: float, *, before_mock=None, before_step=None,
+                 after_step=None):
+    """The lockstep loop: each cycle the mock advances to the cycle's time, its
+    bytes reach the link as one datagram, the runner steps. Hooks take the
+    cycle's time: ``before_mock`` (faults on the vehicle), ``before_step``
+    (extra input in the same cycle), ``after_step`` (observe)."""
+    sched = RateScheduler(clock, runner.cfg.rate.control_hz)
+    last = clock.now()
+    while not runner.finished and clock.now() < until_s:
+        sched.wait()
+        now = clock.now()
+        if before_mock is not None:
+            before_mock(now)
+        link.push(lk.step(now - last))
+        last = now
+        if before_step is not None:
+            before_step(now)
+        runner.step()
+        if after_step is not None:
+            after_step(now)
+    return runner
+
+
 def fly_lockstep(cfg, mock_cfg=None, *, table=MISSION, until_s: float = 600.0, each=None):
     """Fly ``cfg``'s mission against the mock in lockstep; returns the runner."""
     from sitl_mock import Lockstep
@@ -70,13 +93,5 @@ def fly_lockstep(cfg, mock_cfg=None, *, table=MISSION, until_s: float = 600.0, e
     clock = ManualClock()
     link = LockstepLink(lk, clock, cfg.link.source_component)
     runner = Runner(cfg, app.make_core(cfg), link, clock, table=table)
-    sched = RateScheduler(clock, cfg.rate.control_hz)
-    last = clock.now()
-    while not runner.finished and clock.now() < until_s:
-        sched.wait()
-        link.push(lk.step(clock.now() - last))
-        last = clock.now()
-        runner.step()
-        if each is not None:
-            each(runner, lk)
-    return runner
+    return run_lockstep(runner, lk, link, clock, until_s,
+                        after_step=None if each is None else (lambda _now: each(runner, lk)))

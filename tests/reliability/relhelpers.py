@@ -15,9 +15,8 @@ from dataclasses import dataclass, field
 from companion import app
 from companion.clock import ManualClock
 from companion.config import load_config
-from companion.lockstep import LockstepLink
+from companion.lockstep import LockstepLink, run_lockstep
 from companion.mission import MISSION
-from companion.rate import RateScheduler
 from companion.runner import Runner
 
 SP = "SET_POSITION_TARGET_LOCAL_NED"
@@ -93,24 +92,20 @@ def fly(cfg, mock_cfg=None, *, faults=False, until_s=300.0, at=(), table=MISSION
     link = RecordingLink(lk, clock, cfg.link.source_component)
     runner = Runner(cfg, app.make_core(cfg), link, clock, table=table)
     f = Flight(runner, lk, link)
-    sched = RateScheduler(clock, cfg.rate.control_hz)
     pending = sorted(at, key=lambda x: x[0])
-    last = clock.now()
-    phase = None
-    while not runner.finished and clock.now() < until_s:
-        sched.wait()
-        now = clock.now()
+
+    def faults_due(now):
         while pending and pending[0][0] <= now:
             pending.pop(0)[1](lk, runner)
-        link.push(lk.step(now - last))
-        last = now
-        runner.step()
+
+    def observe(now):
         f.truth.append((now, lk.autopilot.status()))
-        if runner.phase.value != phase:
-            phase = runner.phase.value
-            f.phases.append((now, phase))
+        if not f.phases or f.phases[-1][1] != runner.phase.value:
+            f.phases.append((now, runner.phase.value))
         if each is not None:
             each(f)
+
+    run_lockstep(runner, lk, link, clock, until_s, before_mock=faults_due, after_step=observe)
     return f
 
 

@@ -34,8 +34,7 @@ from companion import app, bridge
 from companion.clock import ManualClock
 from companion.config import load_config
 from companion.estimator import Estimator
-from companion.lockstep import LockstepLink
-from companion.rate import RateScheduler
+from companion.lockstep import LockstepLink, run_lockstep
 from companion.runner import Runner
 from tests.security.sechelpers import fast_mock_config, random_message
 
@@ -88,15 +87,12 @@ def fly(inject, seed: int, until_s: float = 300.0, cfg=CFG):
     link = CheckedLink(lk, clock, cfg)
     runner = Runner(cfg, app.make_core(cfg), app.watch_conflicts(cfg, link), clock)
     app.report_conflicts_to(runner)
-    sched = RateScheduler(clock, cfg.rate.control_hz)
-    last = clock.now()
-    while not runner.finished and clock.now() < until_s:
-        sched.wait()
-        link.push(lk.step(clock.now() - last))
-        last = clock.now()
+
+    def hostile(_now):
         if runner.vehicle.identity is not None:
             inject(rng, runner, link)
-        runner.step()
+
+    run_lockstep(runner, lk, link, clock, until_s, before_step=hostile)
     return runner, link
 
 
