@@ -7,6 +7,7 @@ second module named ``conftest`` would shadow the mock tests' own
 
 from __future__ import annotations
 
+import contextlib
 import json
 import socket
 
@@ -132,3 +133,59 @@ def tlog_messages(path):
             log.close()
             return out
         out.append(m)
+
+
+def recv_until(sock, want: bytes, timeout: float) -> list[bytes]:
+    got, end = [], time.monotonic() + timeout
+    while time.monotonic() < end:
+        try:
+            got.append(sock.recv(4096))
+        except socket.timeout:
+            continue
+        if want in got[-1]:
+            return got
+    raise AssertionError(f"no {want!r} in {got!r}")
+
+
+def wait(pred, timeout: float, what: str):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+@contextlib.contextmanager
+def serve_with_pilot(proc, mock_server, tmp_path, speedup: float = 5.0):
+    """``amm serve`` (short mission) against the mock, with a fake NOTIFY_SOCKET
+    and a second endpoint for the pilot's ground station. Yields
+    ``(srv, service process, notify socket, gcs link)``; closes what it opened."""
+    from companion.clock import MonotonicClock
+    from companion.link import Link, parse_url
+    srv = mock_server(speedup=speedup, endpoints=("udpin:127.0.0.1:0", "udpin:127.0.0.1:0"))
+    port_companion, port_gcs = srv.addresses[0][1], srv.addresses[1][1]
+    notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    notify.bind(str(tmp_path / "notify.sock"))
+    notify.settimeout(0.2)
+    gcs = Link(parse_url(f"udpout:127.0.0.1:{port_gcs}"), MonotonicClock(), source_system=255,
+               source_component=190)
+    try:
+        p = proc(["serve", "--config", "missions/short.toml", "--connect",
+                  f"udpout:127.0.0.1:{port_companion}", "--speedup", str(speedup),
+                  "--out", str(tmp_path)], env={"NOTIFY_SOCKET": str(tmp_path / "notify.sock")})
+        yield srv, p, notify, gcs
+    finally:
+        gcs.close()
+        notify.close()
+
+
+def pilot_hands_over(gcs) -> None:
+    """The pilot (a GCS here) switches to GUIDED, arms and takes off to 3 m."""
+    from companion.bridge import Encoder, heartbeat_message
+    assert gcs.open()
+    gcs.send(heartbeat_message())
+    enc = Encoder(1, 1)
+    for cmd, params in ((176, (1, 4)), (400, (1,)), (22, (0, 0, 0, 0, 0, 0, 3.0))):
+        gcs.send(enc.command_long(cmd, params))
+        time.sleep(0.3)

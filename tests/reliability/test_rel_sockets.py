@@ -248,29 +248,10 @@ def test_sigkill_autopilot_timeout_stops_vehicle_logs_intact(proc, mock_server, 
 @pytest.mark.timeout(90)
 def test_service_sigterm_mid_track_holds_stopping_and_exits_within_1s(proc, mock_server, tmp_path):
     """``amm serve`` (the systemd unit's process) stopped while it flies."""
-    from companion.bridge import Encoder, heartbeat_message
-    from companion.clock import MonotonicClock
-    from companion.link import Link, parse_url
-    from tests.companion.test_service import recv_until, wait
-    speedup = 5.0
-    srv = mock_server(speedup=speedup, endpoints=("udpin:127.0.0.1:0", "udpin:127.0.0.1:0"))
-    port_companion, port_gcs = srv.addresses[0][1], srv.addresses[1][1]
-    notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-    notify.bind(str(tmp_path / "notify.sock"))
-    notify.settimeout(0.2)
-    gcs = Link(parse_url(f"udpout:127.0.0.1:{port_gcs}"), MonotonicClock(), source_system=255,
-               source_component=190)
-    try:
-        p = proc(["serve", "--config", "missions/short.toml", "--connect",
-                  f"udpout:127.0.0.1:{port_companion}", "--speedup", str(speedup),
-                  "--out", str(tmp_path)], env={"NOTIFY_SOCKET": str(tmp_path / "notify.sock")})
+    from tests.companion.helpers import pilot_hands_over, recv_until, serve_with_pilot, wait
+    with serve_with_pilot(proc, mock_server, tmp_path) as (srv, p, notify, gcs):
         recv_until(notify, b"READY=1", 30)
-        assert gcs.open()
-        gcs.send(heartbeat_message())
-        enc = Encoder(1, 1)
-        for cmd, params in ((176, (1, 4)), (400, (1,)), (22, (0, 0, 0, 0, 0, 0, 3.0))):
-            gcs.send(enc.command_long(cmd, params))        # the pilot: GUIDED, arm, take off
-            time.sleep(0.3)
+        pilot_hands_over(gcs)
         setpoints = lambda: srv.call(lambda ap, now: len(ap.sp_times))
         wait(lambda: setpoints() > 100, 30, "the service to take over and track")
         t0 = time.monotonic()
@@ -280,9 +261,6 @@ def test_service_sigterm_mid_track_holds_stopping_and_exits_within_1s(proc, mock
         recv_until(notify, b"STOPPING=1", 2)
         time.sleep(0.6)                                    # 3 s simulated
         st = srv.status()
-    finally:
-        gcs.close()
-        notify.close()
     assert rc == 0 and exit_wall < 1.0, exit_wall
     assert st.mode == "GUIDED" and st.armed and math.sqrt(sum(v * v for v in st.vel_ned)) < 0.1
     (tlog,) = tmp_path.glob("*/flight.tlog")
