@@ -24,58 +24,17 @@ CSV_FIELDS = ("t_s", "phase", "hd_x", "hd_y", "hd_z", "h_x", "h_y", "h_z",
               "q1", "q2", "q3", "saturated", "period_ms", "reason")
 
 
-class TlogWriter:
-    def __init__(self, path: str | Path, flush_interval_s: float = 1.0) -> None:
-        self.path = Path(path)
-        self._fh = self.path.open("wb")
-        self.flush_interval_s = flush_interval_s
-        self._last_flush_unix = None
-        self.frames = 0
+class _TimedFlush:
+    """The flush policy above, once for both files: ``_wrote(t)`` after each
+    record, with the record's time."""
 
-    def write(self, unix_time_s: float, frame: bytes) -> None:
-        if self._fh is None:
-            return
-        usec = int(unix_time_s * 1e6)
-        self._fh.write(struct.pack(">Q", usec) + bytes(frame))
-        self.frames += 1
-        if self._last_flush_unix is None:
-            self._last_flush_unix = unix_time_s
-        elif unix_time_s - self._last_flush_unix >= self.flush_interval_s:
-            self._fh.flush()
-            self._last_flush_unix = unix_time_s
+    _fh = None
 
-    def close(self) -> None:
-        if self._fh is not None:
-            self._fh.close()
-            self._fh = None
-
-
-def _fmt(x) -> str:
-    if isinstance(x, float):
-        return "nan" if math.isnan(x) else f"{x:.6g}"
-    return str(x)
-
-
-class CycleCsv:
-    """One row per control cycle (:data:`CSV_FIELDS`)."""
-
-    def __init__(self, path: str | Path, flush_interval_s: float = 1.0) -> None:
-        self.path = Path(path)
-        self._fh = self.path.open("w", newline="")
-        self._w = csv.writer(self._fh)
-        self._w.writerow(CSV_FIELDS)
+    def __init__(self, flush_interval_s: float) -> None:
         self.flush_interval_s = flush_interval_s
         self._last_flush = None
-        self.rows = 0
 
-    def row(self, t_s: float, phase: str, h_d, h, e, v, q_arm, saturated: bool,
-            period_s: float, reason: str) -> None:
-        if self._fh is None:
-            return
-        self._w.writerow([_fmt(t_s), phase, *map(_fmt, h_d), *map(_fmt, h), *map(_fmt, e),
-                          *map(_fmt, v), *map(_fmt, q_arm), int(bool(saturated)),
-                          _fmt(period_s * 1e3), reason])
-        self.rows += 1
+    def _wrote(self, t_s: float) -> None:
         if self._last_flush is None:
             self._last_flush = t_s
         elif t_s - self._last_flush >= self.flush_interval_s:
@@ -86,3 +45,47 @@ class CycleCsv:
         if self._fh is not None:
             self._fh.close()
             self._fh = None
+
+
+class TlogWriter(_TimedFlush):
+    def __init__(self, path: str | Path, flush_interval_s: float = 1.0) -> None:
+        super().__init__(flush_interval_s)
+        self.path = Path(path)
+        self._fh = self.path.open("wb")
+        self.frames = 0
+
+    def write(self, unix_time_s: float, frame: bytes) -> None:
+        if self._fh is None:
+            return
+        usec = int(unix_time_s * 1e6)
+        self._fh.write(struct.pack(">Q", usec) + bytes(frame))
+        self.frames += 1
+        self._wrote(unix_time_s)
+
+
+def _fmt(x) -> str:
+    if isinstance(x, float):
+        return "nan" if math.isnan(x) else f"{x:.6g}"
+    return str(x)
+
+
+class CycleCsv(_TimedFlush):
+    """One row per control cycle (:data:`CSV_FIELDS`)."""
+
+    def __init__(self, path: str | Path, flush_interval_s: float = 1.0) -> None:
+        super().__init__(flush_interval_s)
+        self.path = Path(path)
+        self._fh = self.path.open("w", newline="")
+        self._w = csv.writer(self._fh)
+        self._w.writerow(CSV_FIELDS)
+        self.rows = 0
+
+    def row(self, t_s: float, phase: str, h_d, h, e, v, q_arm, saturated: bool,
+            period_s: float, reason: str) -> None:
+        if self._fh is None:
+            return
+        self._w.writerow([_fmt(t_s), phase, *map(_fmt, h_d), *map(_fmt, h), *map(_fmt, e),
+                          *map(_fmt, v), *map(_fmt, q_arm), int(bool(saturated)),
+                          _fmt(period_s * 1e3), reason])
+        self.rows += 1
+        self._wrote(t_s)
