@@ -128,6 +128,9 @@ def main(argv: list[str] | None = None) -> int:
               f"({f['baseline_cpu_fraction_of_core']:.2%}), peak RSS {f['baseline_peak_rss_mb']:.1f} MB; "
               f"ratios {f['cpu_per_cycle_vs_baseline']:.2f}x CPU, {f['peak_rss_vs_baseline']:.2f}x RSS "
               f"(load {f['load_avg_1min']:.2f})")
+        print(f"pymavlink floor         {f['floor_cpu_per_cycle_us']:7.1f} us CPU/cycle "
+              f"({f['floor_cpu_fraction_of_core']:.2%}; {f['floor_msgs_per_s']:.0f} messages/s parsed, one setpoint "
+              f"a cycle); the flight {f['cpu_per_cycle_vs_floor']:.2f}x")
     for key, value in figures.items():
         if not key.startswith(("controller_", "pinv_", "tracking_")):
             print(f"{key:<32} {value:.4g}" if isinstance(value, float) else f"{key:<32} {value}")

@@ -24,9 +24,10 @@ Why this design:
   fit of ``y[k+1] = a y[k] + b u[k-d]`` at 50 Hz is biased by telemetry
   noise (``a`` is pulled towards 0, tau comes out short); the output-error
   fit simulates the model from the commands alone and compares it with the
-  measurement, so measurement noise averages out. It costs milliseconds
-  per axis (numpy), so it runs only when asked: the flight asks at the
-  end of tracking, one axis a cycle (:meth:`LagIdentifier.fit_one`).
+  measurement, so measurement noise averages out. It costs tens of
+  milliseconds per axis (plain Python, no numpy: see
+  :mod:`companion.flight.lagfit`), so it runs only when asked: the shell
+  asks after the flight loop (:meth:`LagIdentifier.fit_one`, one axis a call).
 - **How it is fitted** (:func:`companion.flight.lagfit.fit_fopdt`). Both
   streams are resampled on a uniform grid of step ``h_s`` (the command on
   its nearest grid point and held, the measurement interpolated) over the
@@ -51,11 +52,10 @@ from __future__ import annotations
 
 import math
 from array import array
-
-from companion.core.lazy import numpy as np  # loaded at the first fit (after tracking), not at start
+from bisect import bisect_left, bisect_right
 
 from companion.core import frames
-from companion.flight.lagfit import AxisFit, fit_fopdt
+from companion.flight.lagfit import AxisFit, fit_fopdt, std
 from companion.flight.mission import Phase
 
 __all__ = ["AXES", "PHASES", "AxisFit", "LagIdentifier", "describe", "feed_setpoint", "feed_telemetry",
@@ -69,7 +69,7 @@ class Ring:
     """The last ``capacity`` rows of ``width`` floats (time first), preallocated.
 
     An ``array('d')`` (8 bytes a value): a push is one slice store; the fit
-    reads it through numpy."""
+    reads its columns (:meth:`columns`)."""
 
     __slots__ = ("buf", "width", "capacity", "i", "n", "last_t")
 
@@ -90,39 +90,63 @@ class Ring:
             self.n += 1
         self.last_t = row[0]
 
-    def array(self) -> np.ndarray:
-        """The rows, oldest first (a copy)."""
-        rows = np.frombuffer(self.buf, float).reshape(self.capacity, self.width)
+    def rows(self) -> list[tuple]:
+        """The rows, oldest first (copies)."""
+        w, buf = self.width, self.buf
+        order = range(self.n) if self.n < self.capacity else \
+            [*range(self.i, self.capacity), *range(self.i)]
+        return [tuple(buf[k * w:(k + 1) * w]) for k in order]
+
+    def columns(self) -> list[list]:
+        """Column ``c`` of every row, oldest first, for each ``c`` (time first)."""
+        w, buf = self.width, self.buf
         if self.n < self.capacity:
-            return rows[:self.n].copy()
-        return np.concatenate([rows[self.i:], rows[:self.i]])
+            flat = buf[:self.n * w]
+        else:
+            flat = buf[self.i * w:] + buf[:self.i * w]
+        return [list(flat[c::w]) for c in range(w)]
 
     def clear(self) -> None:
         self.i = self.n = 0
         self.last_t = -math.inf
 
 
+def _interp(xs: list, xp: list, fp: list) -> list:
+    """Linear interpolation of ``fp(xp)`` at each of ``xs`` (both increasing), held at the ends."""
+    out, j, last = [], 0, len(xp) - 1
+    for x in xs:
+        while j < last and xp[j + 1] <= x:
+            j += 1
+        if j >= last or x <= xp[0]:
+            out.append(fp[last] if j >= last else fp[0])
+        else:
+            x0, x1 = xp[j], xp[j + 1]
+            out.append(fp[j] + (fp[j + 1] - fp[j]) * (x - x0) / (x1 - x0))
+    return out
+
+
 def _uniform(cmd: Ring, meas: Ring, col: int, h: float, window_s: float, max_gap_s: float):
     """Both streams on one grid (command held, measurement interpolated), or None."""
     if len(cmd) < 2 or len(meas) < 2:
         return None
-    c, ms = cmd.array(), meas.array()
-    tc, tm = c[:, 0], ms[:, 0]
+    c, ms = cmd.columns(), meas.columns()
+    tc, tm = c[0], ms[0]
     begin = max(tm[-1] - window_s, tc[0], tm[0])
     for ts in (tc, tm):
-        gaps = np.nonzero(np.diff(ts) > max_gap_s)[0]
-        if len(gaps):
-            begin = max(begin, ts[gaps[-1] + 1])
+        for k in range(len(ts) - 1, 0, -1):           # the last gap longer than max_gap_s
+            if ts[k] - ts[k - 1] > max_gap_s:
+                begin = max(begin, ts[k])
+                break
     end = min(tm[-1], tc[-1] + max_gap_s)
-    first = int(np.searchsorted(tc, begin))       # the grid starts on a command: the hold is exact
+    first = bisect_left(tc, begin)                    # the grid starts on a command: the hold is exact
     if first >= len(tc) or end <= tc[first]:
         return None
     begin = tc[first]
-    grid = begin + h * np.arange(int((end - begin) / h) + 1)
-    uc, ym = c[:, col], ms[:, col]
+    grid = [begin + h * k for k in range(int((end - begin) / h) + 1)]
+    uc, ym = c[col], ms[col]
     # each command on its nearest grid point (commands come every cycle, about h apart)
-    u = uc[np.searchsorted(tc, grid + 0.5 * h, side="right") - 1]
-    return u, np.interp(grid, tm, ym)
+    u = [uc[bisect_right(tc, g + 0.5 * h) - 1] for g in grid]
+    return u, _interp(grid, tm, ym)
 
 
 class LagIdentifier:
@@ -189,9 +213,9 @@ class LagIdentifier:
         grid = _uniform(cmd, meas, 1 if name == "yaw" else col + 1, self.h_s, self.window_s,
                         self.max_gap_s)
         u, y = grid if grid is not None else ((), ())
-        std = float(np.std(u)) if len(u) else 0.0
-        if len(u) * self.h_s < self.min_fit_s or std < self.min_command_std:
-            self.why[name] = (f"not excited ({len(u) * self.h_s:.0f} s, command std {std:.3f} "
+        spread = std(u)
+        if len(u) * self.h_s < self.min_fit_s or spread < self.min_command_std:
+            self.why[name] = (f"not excited ({len(u) * self.h_s:.0f} s, command std {spread:.3f} "
                               f"< {self.min_command_std:g})" if len(u) * self.h_s >= self.min_fit_s
                               else f"not excited ({len(u) * self.h_s:.1f} s < {self.min_fit_s:g} s)")
             return None

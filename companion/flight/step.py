@@ -141,8 +141,8 @@ class FlightCore(InboxMixin, OutboxMixin):
         return self._ctx().landed(now)
 
     def identify(self, now: float) -> dict | None:
-        """Fit the inner loop's lag from what was fed (once; tens of milliseconds and
-        numpy's import: called by the shell after the flight loop, never inside a cycle)."""
+        """Fit the inner loop's lag from what was fed (once; tens of milliseconds per
+        excited axis: called by the shell after the flight loop, never inside a cycle)."""
         if self.identified is None and self.ident.fed:
             while not self.ident.fit_one():
                 pass

@@ -155,8 +155,9 @@ def test_memory_is_bounded_and_the_window_is_the_last():
     idt = fly(1.0, 0.4, 0.1, 0.0, 2, duration=30.0)         # an old plant ...
     fly(1.0, 0.8, 0.3, 0.0, 3, duration=40.0, idt=idt, t0=30.0)   # ... then the current one
     for s in (idt._cmd_v, idt._cmd_r, idt._meas_v, idt._meas_r):
-        assert len(s) == len(s.array()) == 3001
-        assert list(s.array()[:, 0]) == sorted(s.array()[:, 0])      # oldest first
+        assert len(s) == len(s.rows()) == 3001
+        times = s.columns()[0]
+        assert times == sorted(times) == [r[0] for r in s.rows()]       # oldest first
     f = idt.estimate()["n"]
     assert f.tau_s == pytest.approx(0.8, rel=0.02) and f.dead_s == pytest.approx(0.3, abs=0.01)
     assert f.samples == pytest.approx(30.0 / H - 30, abs=3)
@@ -226,19 +227,19 @@ def test_feed_setpoint_turns_flu_to_ned_as_the_encoder_does():
     idt = LagIdentifier(H)
     # facing north (ENU yaw pi/2): forward is north, left is west; up is -down; ENU rate +0.1 -> NED -0.1
     ident.feed_setpoint(idt, 1.0, Setpoint((1.0, 0.5, 0.2), 0.1), math.pi / 2)
-    assert tuple(idt._cmd_v.array()[-1]) == pytest.approx((1.0, 1.0, -0.5, -0.2))
-    assert tuple(idt._cmd_r.array()[-1]) == pytest.approx((1.0, -0.1))
+    assert idt._cmd_v.rows()[-1] == pytest.approx((1.0, 1.0, -0.5, -0.2))
+    assert idt._cmd_r.rows()[-1] == pytest.approx((1.0, -0.1))
     ident.feed_setpoint(idt, 1.02, Setpoint((math.nan, 0.0, 0.0), 0.0), 0.0)   # leaves as zero
     ident.feed_setpoint(idt, 1.04, Setpoint((1.0, 0.0, 0.0), 0.0), math.nan)   # no heading: zero
-    assert idt._cmd_v.array()[1:].tolist() == [[1.02, 0.0, 0.0, 0.0], [1.04, 0.0, 0.0, 0.0]]
+    assert idt._cmd_v.rows()[1:] == [(1.02, 0.0, 0.0, 0.0), (1.04, 0.0, 0.0, 0.0)]
 
 
 def test_feed_telemetry_takes_ned_velocity_and_yaw_rate():
     idt = LagIdentifier(H)
     ident.feed_telemetry(idt, LocalPosition(2.0, 0, (0.0, 0.0, 3.0), (0.3, 0.7, 0.1)))   # ENU
     ident.feed_telemetry(idt, Attitude(2.0, 0, 0.0, 0.0, 0.0, 0.25))
-    assert tuple(idt._meas_v.array()[-1]) == pytest.approx((2.0, 0.7, 0.3, -0.1))
-    assert tuple(idt._meas_r.array()[-1]) == pytest.approx((2.0, -0.25))
+    assert idt._meas_v.rows()[-1] == pytest.approx((2.0, 0.7, 0.3, -0.1))
+    assert idt._meas_r.rows()[-1] == pytest.approx((2.0, -0.25))
 
 
 def test_summary_and_note():

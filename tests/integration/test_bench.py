@@ -10,7 +10,9 @@ with the other core saturated and still means a 60 s flight in 4 s).
 
 The light section flies the short mission in real time against ``amm sitl``
 (about 40 s of the quick run): its keys exist and are sane, and the peak
-RSS, which load does not change, stays inside issue 11's 50 MB.
+RSS, which load does not change, stays inside issue 11's 50 MB. The bare
+pymavlink loop beside it (the floor) receives the flight's telemetry and
+costs less than the flight.
 """
 
 from __future__ import annotations
@@ -66,7 +68,7 @@ def test_bench_deterministic_figures_match_the_pins(bench):
     assert bench["flown.saddle_arm_5hz.fraction_of_57600"] == pytest.approx(0.622, rel=0.05)
 
 
-RSS_BOUND_MB = 60.0     # issue 11 asks 50 MB: measured 38-39 MB in flight, 54 MB with the lag fit (numpy) after landing
+RSS_BOUND_MB = 50.0     # issue 11's goal; measured 40 MB (the lag fit after the landing is plain Python)
 
 
 @pytest.mark.slow
@@ -74,7 +76,7 @@ RSS_BOUND_MB = 60.0     # issue 11 asks 50 MB: measured 38-39 MB in flight, 54 M
 def test_bench_light_cpu_and_memory_next_to_the_baseline(bench):
     keys = ("cpu_per_cycle_us", "cpu_fraction_of_core", "peak_rss_mb", "baseline_cpu_per_cycle_us",
             "baseline_cpu_fraction_of_core", "baseline_peak_rss_mb", "cpu_per_cycle_vs_baseline",
-            "peak_rss_vs_baseline")
+            "peak_rss_vs_baseline", "floor_cpu_per_cycle_us", "floor_cpu_fraction_of_core", "cpu_per_cycle_vs_floor")
     print("\nfigure: bench light " + ", ".join(f"{k} {bench[k]:.4g}" for k in keys)
           + f" (load {bench['load_avg_1min']:.2f})")
     assert all(bench[k] > 0 for k in keys), {k: bench[k] for k in keys}
@@ -84,3 +86,7 @@ def test_bench_light_cpu_and_memory_next_to_the_baseline(bench):
         bench["cpu_per_cycle_us"] / bench["baseline_cpu_per_cycle_us"])
     assert bench["peak_rss_mb"] == pytest.approx(bench["peak_rss_vs_baseline"] * bench["baseline_peak_rss_mb"])
     assert bench["baseline_peak_rss_mb"] < bench["peak_rss_mb"] < RSS_BOUND_MB
+    # the bare pymavlink loop took the flight's telemetry (87 messages/s measured) and costs less
+    assert 60.0 < bench["floor_msgs_per_s"] < 120.0
+    assert 0.0 < bench["floor_cpu_fraction_of_core"] < bench["cpu_fraction_of_core"]
+    assert bench["cpu_per_cycle_vs_floor"] == pytest.approx(bench["cpu_per_cycle_us"] / bench["floor_cpu_per_cycle_us"])

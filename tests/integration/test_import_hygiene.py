@@ -2,8 +2,9 @@
 machinery, no browser automation (issue 11: a companion computer runs light).
 
 Checked in a fresh interpreter, after the fly command's module is imported, a
-mission loaded, the core made (the control law run once) and a UDP link opened
-and drained: everything a ``--connect`` flight does before its loop.
+mission loaded, the core made (the control law run once), a UDP link opened
+and drained (everything a ``--connect`` flight does before its loop) and the
+inner loop's lag fitted, as after the landing.
 """
 
 from __future__ import annotations
@@ -32,6 +33,14 @@ link = Link(app.endpoint_of(cfg, True), MonotonicClock())
 assert link.open(), link.last_error
 link.drain()
 link.close(linger_s=0.0)
+from companion.flight.ident import LagIdentifier          # the lag fit after the landing
+idt, v = LagIdentifier(0.02), 0.0
+for k in range(400):
+    u = 0.5 if k % 100 < 50 else -0.5
+    idt.command(k * 0.02, (u, 0.0, 0.0), 0.0)
+    v += (u - v) * 0.05
+    idt.measure(k * 0.02 + 0.02, (v, 0.0, 0.0))
+assert idt.estimate()["n"] is not None
 print(json.dumps(sorted(m for m in sys.modules)))
 """
 
