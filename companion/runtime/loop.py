@@ -236,6 +236,8 @@ class FlightLoop:
             "identified_lag": ident.summary(identified(self.flight, self.on_note, now)),
             "unsigned_answered": self.probe.answered if self.probe is not None else None,
             "elapsed_s": elapsed,
+            # the summary's times are after this; the setpoints' time_boot_ms are on the clock itself
+            "t_start_s": f.t_start,
         }
 
 

@@ -14,7 +14,7 @@ time), the pose from the estimator, the joint angles from the arm commands
 we sent (:func:`companion.flight.servo.angle_for`), h from
 :func:`companion.core.kinematics.forward`, v from the setpoint through
 :mod:`companion.core.frames`, and h_d from the mission's trajectory from the
-start of tracking, found from the land command that ends the hold (:func:`_track_start`). Joint rates are not in the tlog (null).
+start of tracking, found from the land command that ends the hold (:func:`_track_end`, :func:`_track_start`). Joint rates are not in the tlog (null).
 """
 
 from __future__ import annotations
@@ -159,23 +159,48 @@ def _is_zero(m) -> bool:
     return (m.vx, m.vy, m.vz, m.yaw_rate) == (0.0, 0.0, 0.0, 0.0)
 
 
+#: How far a phase's end may drift from its nominal time. The tracking and the hold each
+#: end in the first cycle past their time, and on a loaded machine that cycle can be late:
+#: with both cores saturated, cycles 0.1-0.27 s apart were seen, the land command 55 ms
+#: later than the nominal hold and tracking put it.
+DRIFT_S = 0.5
+
+
+def _nearest_zero(setpoints: list, t: float, period_s: float) -> int | None:
+    """The zero setpoint nearest ``t``: within 1.5 cycles if there is one (a stale
+    estimate's zero further away does not move it), else within :data:`DRIFT_S`; or None."""
+    for window in (1.5 * period_s, DRIFT_S):
+        zeros = [k for k, (ts, m) in enumerate(setpoints) if abs(ts - t) <= window and _is_zero(m)]
+        if zeros:
+            return min(zeros, key=lambda k: abs(setpoints[k][0] - t))
+    return None
+
+
 def _track_start(setpoints: list, end_t: float, duration_s: float, period_s: float) -> int | None:
     """Index of the setpoint of the cycle that started tracking, or None.
 
-    Tracking ended at ``end_t`` (the land command's time less the hold) and
-    began ``duration_s`` earlier, in the cycle that sent the zero "at start"
-    setpoint (the one nearest that time; zero setpoints inside the tracking,
-    from a stale estimate, do not move it). Without such a zero, the nearest
-    setpoint.
+    Tracking ended at ``end_t`` and began ``duration_s`` earlier, in the
+    cycle that sent the zero "at start" setpoint (:func:`_nearest_zero`:
+    zero setpoints inside the tracking, from a stale estimate, do not move
+    it). Without such a zero, the setpoint nearest that time within 1.5 cycles.
     """
     if not math.isfinite(end_t):
         return None
     want = end_t - duration_s
+    k = _nearest_zero(setpoints, want, period_s)
+    if k is not None:
+        return k
     near = [k for k, (t, _m) in enumerate(setpoints) if abs(t - want) <= 1.5 * period_s]
-    if not near:
-        return None
-    zeros = [k for k in near if _is_zero(setpoints[k][1])]
-    return min(zeros or near, key=lambda k: abs(setpoints[k][0] - want))
+    return min(near, key=lambda k: abs(setpoints[k][0] - want)) if near else None
+
+
+def _track_end(setpoints: list, land_t: float, hold_s: float, period_s: float) -> float:
+    """When tracking ended: the "trajectory done" zero nearest the land command less the
+    hold, or that time itself (so a late hold does not move the start found from it)."""
+    if not math.isfinite(land_t):
+        return land_t
+    k = _nearest_zero(setpoints, land_t - hold_s, period_s)
+    return setpoints[k][0] if k is not None else land_t - hold_s
 
 
 def from_tlog(path: Path, cfg) -> dict:
@@ -194,7 +219,7 @@ def from_tlog(path: Path, cfg) -> dict:
     # the cycle-quantised hold and tracking: each ends in the first cycle past its time
     hold = math.ceil(cfg.mission.hold_s / period - 1e-9) * period
     tracked = math.ceil(duration / period - 1e-9) * period
-    k0 = _track_start(tl.setpoints, land_t - hold, tracked, period)
+    k0 = _track_start(tl.setpoints, _track_end(tl.setpoints, land_t, hold, period), tracked, period)
     t0 = tl.setpoints[k0][0] if k0 is not None else math.inf
     out, si = [], 0
     half_period = 0.5 / cfg.rate.control_hz   # the cycle at t0 + duration is the one that ends tracking

@@ -179,9 +179,9 @@ def test_heartbeat_loss_failsafe_and_no_blind_resume(proc, mock_server, tmp_path
     assert any("heartbeat back; not resuming" in l for l in p.lines)
     msgs = tlog_messages(tmp_path / "flight.tlog")
     # once the failsafe started, only zero-velocity setpoints ever left
-    t_fs = s["failsafes"][0]["time"]
+    t_fs = s["t_start_s"] + s["failsafes"][0]["time"]       # on the clock that stamps time_boot_ms
     sps = [m for m in msgs if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
-    late = [m for m in sps if m.time_boot_ms / 1000.0 > t_fs + 0.05]
+    late = [m for m in sps if m.time_boot_ms / 1000.0 > t_fs - 0.005]     # from the failsafe's cycle on
     assert all((m.vx, m.vy, m.vz, m.yaw_rate) == (0, 0, 0, 0) for m in late)
     assert any(m.get_type() == "COMMAND_LONG" and m.command == 176 and m.param2 == 9 for m in msgs)
 
@@ -211,7 +211,10 @@ def test_sigint_mid_track_stops_holds_and_lands(proc, mock_server, tmp_path):
     assert s["phases"][-2:] == ["failsafe", "done"]
     sps = [m for m in tlog_messages(tmp_path / "flight.tlog")
            if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
-    late = [m for m in sps if m.time_boot_ms / 1000.0 > s["failsafes"][0]["time"] + 0.05]
+    # from the failsafe's cycle on (time_boot_ms is on the companion's clock, the summary's
+    # times after t_start_s: the flight starts later on it, the more so under load)
+    t_fs = s["t_start_s"] + s["failsafes"][0]["time"]
+    late = [m for m in sps if m.time_boot_ms / 1000.0 > t_fs - 0.005]
     assert late and all((m.vx, m.vy, m.vz) == (0, 0, 0) for m in late)   # zero velocity, then LAND
 
 

@@ -125,7 +125,8 @@ def test_link_cut_over_udp_stops_vehicle_then_lands_without_resuming(proc, mock_
     assert t_stop is not None and t_stop < 0.5 + 2.0, t_stop     # timeout + braking (~1.4 s)
     # what we sent: after the failsafe only zero velocity, then LAND once the link was back
     msgs = tlog_messages(tmp_path / "flight.tlog")
-    late = [m for m in msgs if m.get_type() == SP and m.time_boot_ms / 1000.0 > fs["time"] + 0.05]
+    t_fs = s["t_start_s"] + fs["time"]          # on the clock that stamps time_boot_ms
+    late = [m for m in msgs if m.get_type() == SP and m.time_boot_ms / 1000.0 > t_fs - 0.005]
     assert all((m.vx, m.vy, m.vz, m.yaw_rate) == (0, 0, 0, 0) for m in late)
     assert any(m.get_type() == "COMMAND_LONG" and m.command == 176 and m.param2 == 9 for m in msgs)
     assert srv.error is None

@@ -12,7 +12,7 @@ from companion.runtime.flightlog import CycleCsv
 from companion.settings.config import load_config
 from companion.flight.intents import CycleLog
 from companion.view.feed import Slot, StatusBoard, StatusView, ViewSink, frame_dict
-from companion.view.replay import _track_start
+from companion.view.replay import _track_end, _track_start
 
 
 def test_slot_keeps_only_the_newest():
@@ -92,6 +92,14 @@ def test_track_start_is_the_at_start_zero_one_duration_before_the_end():
     assert _track_start(sps, 1.4, 1.0, 0.1) == 4          # the end: the land command less the hold
     assert _track_start(sps, 1.45, 1.0, 0.1) == 4         # the zero "at start" wins over the nearest
     assert _track_start(sps, math.inf, 1.0, 0.1) is None  # never landed
+    # the tracking ended "trajectory done" (a zero, k=14) and the land command came late
+    kinds = [z, n, n, n, z] + [n] * 9 + [z] + [n] * 8
+    sps = [(round(0.1 * k, 3), m) for k, m in enumerate(kinds)]
+    assert _track_end(sps, 2.4 + 0.25, 1.0, 0.1) == 1.4    # the hold's end 0.25 s late: the zero found
+    assert _track_start(sps, _track_end(sps, 2.65, 1.0, 0.1), 1.0, 0.1) == 4
+    assert _track_end(sps, math.inf, 1.0, 0.1) == math.inf
+    # late by 0.3 s (3 cycles) with no zero within 1.5 cycles: the at-start zero within DRIFT_S
+    assert _track_start(sps, 1.7, 1.0, 0.1) == 4
 
 
 def test_view_section_declared_with_safe_defaults():
