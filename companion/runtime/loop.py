@@ -51,8 +51,7 @@ class FlightLoop:
         self.track_bytes: list = []           # t0, bytes0, t1, bytes1 of tracking
         self._stop = ""
         self._overload: Overload | None = None  # the guard's word, passed to the next step
-        self._link_seen = (0, 0)
-        self._link_error = ""
+        self._link_seen, self._link_error = (0, 0), ""     # link drops, opens; its last error
         self.keeper = keeper                  # companion.runtime.paramkeep.ParamKeeper or None
         self.physical_errors_m = ErrorStats()  # lockstep: the error from the simulator's physical state
         self.bus = servobus.router(cfg, bus, self.note)   # a direct servos.bus takes the arm commands
@@ -236,8 +235,7 @@ class FlightLoop:
             "identified_lag": ident.summary(identified(self.flight, self.on_note, now)),
             "unsigned_answered": self.probe.answered if self.probe is not None else None,
             "elapsed_s": elapsed,
-            # the summary's times are after this; the setpoints' time_boot_ms are on the clock itself
-            "t_start_s": f.t_start,
+            "t_start_s": f.t_start,     # the times above are after it (time_boot_ms: on the clock)
         }
 
 

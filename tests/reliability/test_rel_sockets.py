@@ -166,7 +166,11 @@ def test_saddle_completes_under_30pct_loss_and_100ms_delay(proc, mock_server, tm
           f"max {clean['max_error_m'] * 100:.2f} cm; 30% loss each way + 100 ms delay + 0-50 ms jitter: "
           f"rms {lossy['rms_error_m'] * 100:.2f} cm max {lossy['max_error_m'] * 100:.2f} cm; "
           f"ratio {ratio:.2f}; frames lost down {down['lost']}/{down['in']} up {up['lost']}/{up['in']}")
-    assert lossy["rms_error_m"] < 0.05 and ratio < 5.0
+    # The lossy link's error, bounded absolutely: with the tracking defaults the clean error is
+    # 0.12 cm, so a ratio to it measures the machine, not the link (measured idle 0.42 cm, 3.5x;
+    # with both cores saturated 1.00 cm, 8.5x). The deterministic ratio is pinned in lockstep
+    # (test_rel_lockstep.py: 6.02x on `short`).
+    assert lossy["rms_error_m"] < 0.02
 
 
 # --- 8. SIGTERM and SIGKILL mid-flight ---------------------------------------------------------
