@@ -226,11 +226,12 @@ def test_lossy_link_degrades_gracefully(live_server):
         assert wait_for(page, "window.__view.stale", 4.0, 0.05), "stale not shown during the stall"
         assert "stale" in page.inner_text("#conn")
         assert wait_for(page, "!window.__view.stale", 10.0), "did not recover after the stall"
-        time.sleep(6.0)
+        # the proxy cuts each stream 2.2-5.2 s after it opens: frames keep coming and the page
+        # reopens the cut streams (waited for, not slept on: a loaded machine is slower at it)
+        recovered = wait_for(page, f"window.__view.frames > {f_before + 30} && window.__view.opens >= 3", 30.0)
         v = page.evaluate("({frames: window.__view.frames, opens: window.__view.opens, bad: window.__view.bad || 0,"
                           " fps: window.__view.fps})")
-        assert v["frames"] > f_before + 30, v                 # frames keep coming
-        assert v["opens"] >= 3, v                              # cut streams reopened by the page
+        assert recovered, v
         assert log.errors == [], log.errors                    # no error of the page's own
     finally:
         pw.stop()
