@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import bisect
 import math
 import os
 import shutil
@@ -112,15 +113,19 @@ def test_update_rate_at_least_20_hz(flight):
 
 
 def test_frames_are_the_rows_of_cycles_csv(flight):
-    rows = {r["t_s"]: r for r in read_cycles(flight["out"] / "cycles.csv")}
+    rows = read_cycles(flight["out"] / "cycles.csv")
+    times = [float(r["t_s"]) for r in rows]
     got = [f for f in flight["view"]["received"] if f[1] == "track"]
     assert len(got) > 100
     matched = 0
     for t, phase, h, hd in got:
-        key = f"{t:.6g}"
-        r = rows.get(key)
-        if r is None:
+        # the row of the frame's cycle: the nearest time, within the two roundings (the frame's
+        # 5 decimals, the CSV's 6 significant digits); matching the text missed 5-13 % of them
+        k = bisect.bisect_left(times, t)
+        near = [i for i in (k - 1, k) if 0 <= i < len(times) and abs(times[i] - t) <= 6e-5]
+        if not near:
             continue
+        r = rows[min(near, key=lambda i: abs(times[i] - t))]
         matched += 1
         assert r["phase"] == phase
         for i, ax in enumerate("xyz"):
