@@ -140,15 +140,16 @@ class FlightCore(InboxMixin, OutboxMixin):
     def landed(self, now: float) -> bool:
         return self._ctx().landed(now)
 
-    def identify(self, now: float) -> dict | None:
+    def identify(self, now: float) -> tuple[dict | None, list]:
         """Fit the inner loop's lag from what was fed (once; tens of milliseconds per
-        excited axis: called by the shell after the flight loop, never inside a cycle)."""
-        if self.identified is None and self.ident.fed:
-            while not self.ident.fit_one():
-                pass
-            self.identified = self.ident.estimate()
-            self.note(now, ident.describe(self.identified, self.ident.why))
-        return self.identified
+        excited axis: called by the shell after the flight loop, never inside a cycle).
+        The fits, and the notes this call made (``(t, text)``; none after the first)."""
+        if self.identified is not None or not self.ident.fed:
+            return self.identified, []
+        self.identified = self.ident.estimate()
+        text = ident.describe(self.identified, self.ident.why)
+        self.note(now, text)
+        return self.identified, [(now, text)]
 
     def note(self, now: float, text: str) -> None:
         self.tally.notes.append((now, text))

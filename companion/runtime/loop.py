@@ -241,9 +241,8 @@ class FlightLoop:
 
 def identified(flight, on_note, now: float):
     """The lag fit, made once after the flight loop; its note goes out as the step's do."""
-    before = len(flight.tally.notes)
-    fits = flight.identify(now)
+    fits, notes = flight.identify(now)
     if on_note is not None:
-        for t, text in list(flight.tally.notes)[before:]:
+        for t, text in notes:
             on_note(t, text)
     return fits
