@@ -27,7 +27,7 @@ Why this design:
   measurement, so measurement noise averages out. It costs tens of
   milliseconds per axis (plain Python, no numpy: see
   :mod:`companion.flight.lagfit`), so it runs only when asked: the shell
-  asks after the flight loop (:meth:`LagIdentifier.fit_one`, one axis a call).
+  asks once, after the flight loop (:meth:`LagIdentifier.estimate`).
 - **How it is fitted** (:func:`companion.flight.lagfit.fit_fopdt`). Both
   streams are resampled on a uniform grid of step ``h_s`` (the command on
   its nearest grid point and held, the measurement interpolated) over the
@@ -167,7 +167,6 @@ class LagIdentifier:
         self._count = 0                               # samples taken
         self._fitted = 0                              # ... when the last estimate was made
         self._last: dict | None = None
-        self._pending: tuple[int, dict] | None = None   # a fit spread over calls (fit_one)
 
     # --- intake (every cycle: appends only) --------------------------------------------
 
@@ -202,7 +201,7 @@ class LagIdentifier:
     def clear(self) -> None:
         for s in (self._cmd_v, self._cmd_r, self._meas_v, self._meas_r):
             s.clear()
-        self._count, self._fitted, self._last, self._pending = 0, 0, None, None
+        self._count, self._fitted, self._last = 0, 0, None
 
     # --- the fit (on demand) ---------------------------------------------------------------
 
@@ -228,25 +227,9 @@ class LagIdentifier:
 
     def estimate(self) -> dict:
         """``{"n": AxisFit | None, "e": ..., "d": ..., "yaw": ...}`` (cached until new samples)."""
-        while not self.fit_one():
-            pass
+        if self.fed or self._last is None:
+            self._last, self._fitted = {name: self.axis(name) for name in AXES}, self._count
         return self._last
-
-    def fit_one(self) -> bool:
-        """Fit the next axis of the estimate, one axis a call (the flight spreads the fit over
-        cycles so): True when the estimate of the samples taken so far is complete (then
-        :meth:`estimate` returns it without fitting). New samples restart a partial one."""
-        if not self.fed and self._last is not None:
-            return True
-        if self._pending is None or self._pending[0] != self._count:
-            self._pending = (self._count, {})
-        done = self._pending[1]
-        name = AXES[len(done)]
-        done[name] = self.axis(name)
-        if len(done) < len(AXES):
-            return False
-        self._last, self._fitted, self._pending = done, self._count, None
-        return True
 
 
 # --- the flight's wiring (the flight step feeds these while going to the start and tracking) ---

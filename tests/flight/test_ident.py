@@ -182,23 +182,17 @@ def test_estimate_is_cached_until_new_samples():
     assert idt.estimate() == {a: None for a in AXES}
 
 
-def test_fit_one_spreads_the_fit_one_axis_a_call():
+def test_new_samples_after_an_estimate_refit_all_of_them():
     idt = fly(1.0, 0.5, 0.2, 0.0, 4, duration=10.0)
     whole = LagIdentifier(H)
     fly(1.0, 0.5, 0.2, 0.0, 4, duration=10.0, idt=whole)
-    calls = 1
-    while not idt.fit_one():
-        calls += 1
-    assert calls == len(AXES) and not idt.fed and idt.fit_one()
-    assert idt.estimate() == whole.estimate()
-    # new samples in the middle restart a partial fit: the result is of all the samples
+    first = idt.estimate()
+    assert first == whole.estimate()
     fly(1.0, 0.5, 0.2, 0.0, 5, duration=5.0, idt=idt, t0=10.0)
-    assert not idt.fit_one()
-    fly(1.0, 0.5, 0.2, 0.0, 6, duration=5.0, idt=idt, t0=15.0)
     fly(1.0, 0.5, 0.2, 0.0, 5, duration=5.0, idt=whole, t0=10.0)
-    fly(1.0, 0.5, 0.2, 0.0, 6, duration=5.0, idt=whole, t0=15.0)
-    assert idt.estimate() == whole.estimate()
-
+    assert idt.fed
+    again = idt.estimate()
+    assert again is not first and again == whole.estimate() and not idt.fed
 
 def test_bad_arguments():
     with pytest.raises(ValueError):
