@@ -110,8 +110,8 @@ class FlightLoop:
     # --- one cycle ----------------------------------------------------------------------
 
     def step(self):
-        now = self.clock.now()
         msgs = self.link.drain()
+        now = self.clock.now()      # after the drain: nothing the cycle uses is from after it
         inbox = self._link_events()
         if self._stop and not self.flight.stop_reason:
             inbox.append(StopRequest(self._stop))

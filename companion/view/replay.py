@@ -5,7 +5,8 @@ they were logged (h, e, v, q untouched); only the vehicle's pose, which the
 cycle log does not hold, comes from its ``flight.tlog``: the autopilot's
 LOCAL_POSITION_NED and ATTITUDE, decoded by :mod:`companion.mavlink.codec`
 and run through the companion's own :class:`~companion.flight.estimator.Estimator`
-at each cycle's time.
+at each cycle's time, on what that cycle had received: the messages before its
+setpoint in the tlog (:attr:`Timeline.known_at`).
 
 Given a bare ``.tlog`` there is no cycle log, so the states are rebuilt
 from the telemetry with the companion's own functions: one frame per
@@ -54,6 +55,17 @@ class Timeline:
         self.setpoints = [(m.time_boot_ms / 1000.0, m) for _ts, m in sp]
         self.autopilot = [(ts - self.unix0, m) for ts, m in raw if m.get_srcComponent() != our_component]
         self.ours = [(ts - self.unix0, m) for ts, m in raw if m.get_srcComponent() == our_component]
+        # The order of the file is the order of the cycle: what a cycle drained is written
+        # before the setpoint it sent. So the autopilot's messages before a setpoint are
+        # exactly what the cycle that sent it knew (times alone cannot say: the setpoint's
+        # clock is in ms, and a cycle late under load drains its backlog just before it).
+        self.known_at: list[int] = []      # per setpoint: how many of ``autopilot`` came before it
+        n = 0
+        for _ts, m in raw:
+            if m.get_srcComponent() != our_component:
+                n += 1
+            elif m.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
+                self.known_at.append(n)
 
 
 class Poses:
@@ -61,12 +73,16 @@ class Poses:
 
     def __init__(self, tl: Timeline, timeout_s: float) -> None:
         self.est = Estimator(timeout_s)
-        self.records = [(t, m) for t, m in tl.autopilot if m.get_type() in ("LOCAL_POSITION_NED", "ATTITUDE")]
+        self.records = [(t, m, k) for k, (t, m) in enumerate(tl.autopilot)
+                        if m.get_type() in ("LOCAL_POSITION_NED", "ATTITUDE")]
         self.i = 0
 
-    def at(self, t: float):
-        while self.i < len(self.records) and self.records[self.i][0] <= t:
-            ts, m = self.records[self.i]
+    def at(self, t: float, known: int | None = None):
+        """The pose at ``t`` from the records received by ``t`` or, given ``known``, from
+        the first ``known`` of the autopilot's messages (:attr:`Timeline.known_at`)."""
+        while self.i < len(self.records) and (self.records[self.i][0] <= t if known is None
+                                              else self.records[self.i][2] < known):
+            ts, m, _k = self.records[self.i]
             rec = codec.decode(m, ts)
             if rec is not None:
                 self.est.update(rec)
@@ -140,16 +156,22 @@ def from_run_dir(run: Path, cfg) -> dict:
         t_start = diffs[len(diffs) // 2] if diffs else 0.0
     poses = Poses(tl, cfg.failsafe.telemetry_timeout_s) if tl else None
     arm = cfg.arm.geometry
-    out = []
+    out, nxt = [], 0                             # the next of our setpoints not yet matched
     for r in rows:
         t = float(r["t_s"])
+        clock, known = t + t_start, None
+        if tl is not None and r["reason"]:         # the setpoint this cycle sent (within a ms)
+            while nxt < len(tl.setpoints) and tl.setpoints[nxt][0] < clock - 0.0015:
+                nxt += 1
+            if nxt < len(tl.setpoints) and abs(tl.setpoints[nxt][0] - clock) < 0.0015:
+                known, nxt = tl.known_at[nxt], nxt + 1
         row = (t, r["phase"], [_float(r[f"hd_{a}"]) for a in "xyz"], [_float(r[f"h_{a}"]) for a in "xyz"],
                [_float(r[f"e_{a}"]) for a in "xyz"],
                [_float(r[k]) for k in ("u_l", "u_m", "u_n", "omega", "dq1", "dq2", "dq3")],
                [_float(r[f"q{j}"]) for j in (1, 2, 3)], r["saturated"] == "1",
                _float(r["period_ms"]) / 1e3, r["reason"])
-        f = frame_dict(row, poses.at(t + t_start) if poses else None, arm)
-        f["clock"] = t + t_start
+        f = frame_dict(row, poses.at(clock, known) if poses else None, arm)
+        f["clock"] = clock
         out.append(f)
     hb = Heartbeats(tl, cfg.profile.autopilot) if tl else None
     return finish(out, hb, cfg, f"{run}/cycles.csv" + (" + flight.tlog" if tl else ""))
@@ -224,14 +246,14 @@ def from_tlog(path: Path, cfg) -> dict:
     out, si = [], 0
     half_period = 0.5 / cfg.rate.control_hz   # the cycle at t0 + duration is the one that ends tracking
     first = tl.setpoints[0][0] if tl.setpoints else 0.0
-    for t, m in tl.setpoints:
+    for (t, m), known in zip(tl.setpoints, tl.known_at):
         while si < len(servo_cmds) and servo_cmds[si][0] <= t:
             ch, pwm = int(servo_cmds[si][1].param1), servo_cmds[si][1].param2
             for j, cal in enumerate(joints):
                 if cal.channel == ch:
                     q_arm[j] = servo.angle_for(pwm, cal)
             si += 1
-        pose = poses.at(t)
+        pose = poses.at(t, known)
         phase = ("goto_start" if t < t0 else "track" if t - t0 < duration - half_period else
                  "hold" if t < land_t else "land")
         h = kinematics.forward((*pose, *q_arm), arm) if pose else (math.nan,) * 3

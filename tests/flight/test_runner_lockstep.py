@@ -44,6 +44,31 @@ def fly_until(clock, ap, runner, phase=None, limit_s=400.0):
     return runner.finished
 
 
+def test_a_cycle_is_at_or_after_everything_it_drained():
+    # Reading a real socket takes time, and each message is stamped when read. The cycle's
+    # time is read after the drain, so no record it uses is from after it: the replay
+    # rebuilds each cycle's pose from what it had received (in a suite run under load, the
+    # replay drew the arm's end 1.5 cm from the logged h while the loop read its clock first).
+    cfg, clock, ap, runner = setup()
+    drain = runner.link.drain
+
+    def slow_drain():
+        clock.advance(0.003)
+        return drain()
+
+    runner.link.drain = slow_drain
+    step, seen = runner.flight.step, []
+
+    def spy(now, inbox):
+        seen.append((now, [item.record.t_s for item in inbox if hasattr(item, "record")]))
+        return step(now, inbox)
+
+    runner.flight.step = spy
+    cycle(clock, ap, runner, 200)
+    assert sum(len(ts) for _now, ts in seen) > 200
+    assert all(t <= now for now, ts in seen for t in ts)
+
+
 def test_landed_stays_true_when_heartbeats_stop_after_the_landing():
     # The summary is made after the exit's parameter restore, which may take
     # seconds on a lossy link: the landing seen then must still count.

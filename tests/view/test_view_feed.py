@@ -8,10 +8,11 @@ from types import SimpleNamespace
 from hypothesis import given, strategies as st
 
 from companion.core import kinematics
-from companion.runtime.flightlog import CycleCsv
+from companion.runtime.flightlog import CycleCsv, TlogWriter
 from companion.settings.config import load_config
 from companion.flight.intents import CycleLog
 from companion.view.feed import Slot, StatusBoard, StatusView, ViewSink, frame_dict
+from companion.view import replay
 from companion.view.replay import _track_end, _track_start
 
 
@@ -46,6 +47,35 @@ def test_frame_draws_the_arm_with_the_companions_own_kinematics(pose, q_arm):
     assert math.dist(f["pts"][3], h) < 1e-4          # the drawn end effector is the logged h
     assert math.dist(f["pts"][0], pose[:3]) < 1e-4
     assert f["h"] == [round(x, 5) for x in h]
+
+
+def test_the_replay_draws_each_cycle_from_what_that_cycle_had_received(tmp_path, monkeypatch):
+    """A run directory's replay puts the vehicle where the flown cycle had it: the logged h is
+    the drawn arm's end to the CSV's rounding. Each drain here takes 0.7 ms of the clock, as
+    a real socket's read does (under load a late cycle reads its backlog just before it runs):
+    the tlog's times cannot then tell which cycle a message reached, its order can."""
+    from companion.cli.lockstep import fly_lockstep
+    from companion.mavlink.lockstep_link import LockstepLink
+    drain = LockstepLink.drain
+
+    def slow_drain(link):
+        link.clock.advance(0.0007)
+        return drain(link)
+
+    monkeypatch.setattr(LockstepLink, "drain", slow_drain)
+    cfg = load_config("missions/short.toml")
+    logs, tlog = CycleCsv(tmp_path / "cycles.csv"), TlogWriter(tmp_path / "flight.tlog")
+    try:
+        runner = fly_lockstep(cfg, logs=logs, tlog=tlog, until_s=200.0)
+    finally:
+        logs.close()
+        tlog.close()
+    assert runner.summary()["landed"]
+    # the law's cycles (the first of tracking logs goto_start's h, of the target posture)
+    frames = [f for f in replay.load(tmp_path, cfg)["frames"] if f["reason"] == "track"]
+    drawn = [math.dist(f["pts"][3], f["h"]) for f in frames if "pts" in f and None not in f["h"]]
+    assert len(drawn) == len(frames) > 500
+    assert max(drawn) < 1e-4
 
 
 def test_nan_is_null_on_the_wire():
