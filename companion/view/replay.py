@@ -145,6 +145,10 @@ def _float(x: str) -> float:
     return float(x) if x not in ("", "nan") else math.nan
 
 
+#: How far a cycle's logged time and its setpoint's time_boot_ms may differ (s); cycles are 20 ms apart.
+MATCH_S = 0.003
+
+
 def from_run_dir(run: Path, cfg) -> dict:
     rows = list(csv.DictReader((run / "cycles.csv").open(newline="")))
     tlog = run / "flight.tlog"
@@ -160,10 +164,11 @@ def from_run_dir(run: Path, cfg) -> dict:
     for r in rows:
         t = float(r["t_s"])
         clock, known = t + t_start, None
-        if tl is not None and r["reason"]:         # the setpoint this cycle sent (within a ms)
-            while nxt < len(tl.setpoints) and tl.setpoints[nxt][0] < clock - 0.0015:
+        if tl is not None and r["reason"]:         # the setpoint this cycle sent: its time_boot_ms
+            # is the cycle's clock cut to the ms, t_s has 6 digits (1 ms past 100 s): MATCH_S
+            while nxt < len(tl.setpoints) and tl.setpoints[nxt][0] < clock - MATCH_S:
                 nxt += 1
-            if nxt < len(tl.setpoints) and abs(tl.setpoints[nxt][0] - clock) < 0.0015:
+            if nxt < len(tl.setpoints) and abs(tl.setpoints[nxt][0] - clock) < MATCH_S:
                 known, nxt = tl.known_at[nxt], nxt + 1
         row = (t, r["phase"], [_float(r[f"hd_{a}"]) for a in "xyz"], [_float(r[f"h_{a}"]) for a in "xyz"],
                [_float(r[f"e_{a}"]) for a in "xyz"],
