@@ -194,6 +194,7 @@ def test_new_samples_after_an_estimate_refit_all_of_them():
     again = idt.estimate()
     assert again is not first and again == whole.estimate() and not idt.fed
 
+
 def test_bad_arguments():
     with pytest.raises(ValueError):
         LagIdentifier(0.0)
