@@ -47,25 +47,23 @@ class Timeline:
 
     def __init__(self, path: Path, our_component: int = OURS) -> None:
         raw = read_tlog(path)
-        sp = [(ts, m) for ts, m in raw if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"
-              and m.get_srcComponent() == our_component]
+        # The order of the file is the order of the cycle: what a cycle drained is written
+        # before the setpoint it sent. So the autopilot's messages before a setpoint are
+        # exactly what the cycle that sent it knew (times alone cannot say: the setpoint's
+        # clock is in ms, and a cycle late under load drains its backlog just before it).
+        sp, self.known_at, n = [], [], 0   # known_at: per setpoint, how many of ``autopilot`` came before it
+        for ts, m in raw:
+            if m.get_srcComponent() != our_component:
+                n += 1
+            elif m.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
+                sp.append((ts, m))
+                self.known_at.append(n)
         offsets = sorted(ts - m.time_boot_ms / 1000.0 for ts, m in sp[:200])
         # the tlog's stamp is unix0 + clock time; a setpoint carries the clock in ms
         self.unix0 = offsets[len(offsets) // 2] if offsets else (raw[0][0] if raw else 0.0)
         self.setpoints = [(m.time_boot_ms / 1000.0, m) for _ts, m in sp]
         self.autopilot = [(ts - self.unix0, m) for ts, m in raw if m.get_srcComponent() != our_component]
         self.ours = [(ts - self.unix0, m) for ts, m in raw if m.get_srcComponent() == our_component]
-        # The order of the file is the order of the cycle: what a cycle drained is written
-        # before the setpoint it sent. So the autopilot's messages before a setpoint are
-        # exactly what the cycle that sent it knew (times alone cannot say: the setpoint's
-        # clock is in ms, and a cycle late under load drains its backlog just before it).
-        self.known_at: list[int] = []      # per setpoint: how many of ``autopilot`` came before it
-        n = 0
-        for _ts, m in raw:
-            if m.get_srcComponent() != our_component:
-                n += 1
-            elif m.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
-                self.known_at.append(n)
 
 
 class Poses:
