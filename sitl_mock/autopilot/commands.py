@@ -214,14 +214,17 @@ COMMANDS = {
 # --- the messages that carry commands ---------------------------------------
 
 def run_command(ap: "Autopilot", cmd: int, p: tuple, t: float) -> list:
-    """COMMAND_ACK first, then any reply the handler made."""
+    """COMMAND_ACK first (PX4: two for DO_SET_MODE), then any reply the handler made."""
     out: list = []
     try:
         res = COMMANDS.get(cmd, unsupported)(ap, p, t, out)
     except (ValueError, OverflowError):     # NaN/inf where an integer is needed
         res, out = M.MAV_RESULT_DENIED, []
         ap.rejected["command_bad_params"] += 1
-    return [ap.ack(cmd, res)] + out
+    acks = [ap.ack(cmd, res)]
+    if cmd == M.MAV_CMD_DO_SET_MODE and not ap.profile.is_ardupilot:
+        acks.append(ap.ack(cmd, res))       # PX4 answers every DO_SET_MODE twice, identically
+    return acks + out
 
 
 def on_command_long(ap: "Autopilot", m, t: float) -> list:

@@ -64,17 +64,13 @@ class Modes:
         return M.MAV_RESULT_ACCEPTED
 
     def offboard_stream_ok(self, t: float) -> bool:
-        """PX4: setpoints streamed for the warm-up, with no gap longer than the minimum rate allows."""
-        ap = self.ctx.cfg.autopilot
-        times = [s for s in self.ctx.state.sp_times if s >= t - ap.offboard_warmup_s - 0.5]
-        if not times or t - times[-1] > 1.0 / ap.offboard_min_rate_hz:
-            return False
-        start = times[-1]
-        for a, b in zip(reversed(times[:-1]), reversed(times)):
-            if b - a > 1.0 / ap.offboard_min_rate_hz:
-                break
-            start = a
-        return times[-1] - start >= 0.9 * ap.offboard_warmup_s
+        """PX4 (commander's offboard check): the newest setpoint is younger than COM_OF_LOSS_T.
+
+        Nothing else: no warm-up and no rate. One setpoint and a mode request a millisecond
+        later (MAVSDK's offboard example) enter OFFBOARD; a request with no setpoint ever
+        sent, or with the stream older than the loss timeout, is refused."""
+        times = self.ctx.state.sp_times
+        return bool(times) and t - times[-1] <= self.ctx.cfg.autopilot.offboard_loss_s
 
     def arm_refusal(self) -> str | None:
         """Why an (unforced) arming would be refused now, in the profile's words; None

@@ -179,10 +179,6 @@ class AutopilotParams:
     param_file: str = param("", doc="keep PARAM_SET values in this JSON file across restarts ('' off)")
     channel0_unsigned: bool = param(False, doc="ArduPilot: with signing on, the first endpoint (MAVLink "
                                               "channel 0: USB, SITL tcp 5760) still accepts every unsigned message")
-    offboard_min_rate_hz: float = param(2.0, unit="Hz", gt=0.0,
-                                        doc="PX4: setpoint rate needed to enter OFFBOARD")
-    offboard_warmup_s: float = param(1.0, unit="s", min=0.0,
-                                     doc="PX4: setpoints must have streamed this long")
     disarm_delay_s: float = param(1.0, unit="s", min=0.0, doc="landed to auto-disarm")
     takeoff_spool_s: float = param(1.5, unit="s", min=0.0, doc="motor spool-up before a take-off climbs")
     takeoff_speed: float = param(1.0, unit="m/s", gt=0.0, doc="take-off climb rate")

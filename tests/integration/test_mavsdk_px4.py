@@ -10,6 +10,13 @@ time). The script: connect, health not ready and arming refused while the
 mock's checks fail, health ready, arm, MIS_TAKEOFF_ALT, take-off, offboard
 velocity in NED and in body axes (forward, right, down, yaw rate), set actuator,
 land (landed, disarmed).
+
+It is written as MAVSDK's own offboard example is: one setpoint, then
+``Offboard.start()`` at once, as real PX4 accepts (its offboard check asks only
+that the newest setpoint be younger than COM_OF_LOSS_T). Everything is judged
+through MAVLink: what MAVSDK reports, and SERVO_OUTPUT_RAW read by a second
+pymavlink client. The mock's clock (``srv.now()``) only paces the waits, as a
+ground station would pace them on SYSTEM_TIME.
 """
 
 from __future__ import annotations
@@ -20,6 +27,8 @@ import time
 
 import pytest
 
+from pymavlink import mavutil
+
 from sitl_mock import MockServer
 from tests.support.mockhelpers import fast_config
 
@@ -28,7 +37,7 @@ try:            # the test extra installs it (pyproject.toml)
     from mavsdk.plugins.action.action import Action, ActionError, ActionResult
     from mavsdk.plugins.offboard.offboard import Offboard, VelocityBodyYawspeed, VelocityNedYaw
     from mavsdk.plugins.param.param import Param, ParamError, ParamResult
-    from mavsdk.plugins.telemetry.telemetry import LandedState, Telemetry
+    from mavsdk.plugins.telemetry.telemetry import FlightMode, LandedState, Telemetry
 except ImportError as err:      # missing (or the gRPC API of mavsdk < 4): a failure under CI
     if os.environ.get("CI") == "true":
         raise
@@ -98,28 +107,46 @@ def _moved(tel, srv, seconds_sim: float):
     return moved
 
 
+def _servo_out(port: int, index: int, want_us: int, wall_s: float) -> list[int]:
+    """SERVO_OUTPUT_RAW as any ground station reads it: a second client on the mock's port,
+    until output ``index`` (1-based) reads ``want_us`` within 2 us; returns the outputs."""
+    gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=254, source_component=190)
+    try:
+        end = time.monotonic() + wall_s
+        seen: list[int] = []
+        while time.monotonic() < end:
+            gcs.mav.heartbeat_send(6, 8, 0, 0, 0)       # GCS, invalid autopilot: so the mock answers us
+            m = gcs.recv_match(type="SERVO_OUTPUT_RAW", blocking=True, timeout=0.5)
+            if m is None:
+                continue
+            seen = [getattr(m, f"servo{i}_raw") for i in range(1, 17)]
+            if abs(seen[index - 1] - want_us) <= 2:
+                return seen
+        raise AssertionError(f"output {index} never read {want_us} us within {wall_s} s (last {seen})")
+    finally:
+        gcs.close()
+
+
 def test_mavsdk_flies_the_px4_profile(px4, client):
     srv = px4
     system = client(srv.port)
     tel, act, par, off = Telemetry(system), Action(system), Param(system), Offboard(system)
-    ready = lambda: srv.call(lambda ap, t: ap.modes.arm_refusal() is None)
 
     # Before the mock would arm: health says not ready, and arming is refused.
     tried = False
-    while srv.now() < PREARM_S - 0.5:
-        assert not ready()
+    while srv.now() < PREARM_S - 1.0:
         h = tel.health()
         assert not (h.is_armable or h.is_global_position_ok or tel.health_all_ok()), (srv.now(), h)
         if not tried and srv.now() > 1.5:                # home is set (origin at 1 s), checks not passed
             with pytest.raises(ActionError) as err:
                 act.arm()
             assert err.value.result == ActionResult.COMMAND_DENIED
-            assert not srv.status().armed
+            assert not tel.armed()
             tried = True
         time.sleep(0.05)
     assert tried
     _until(lambda: tel.health().is_armable and tel.health_all_ok(), 10.0, "health ready")
-    assert ready() and tel.health().is_home_position_ok
+    assert tel.health().is_home_position_ok
 
     # Parameters, as PX4 answers them: REAL32, INT32 bytewise, unknown names.
     par.set_param_float("MIS_TAKEOFF_ALT", 3.5)
@@ -131,55 +158,50 @@ def test_mavsdk_flies_the_px4_profile(px4, client):
     # MAVSDK's 20 Hz stream is wall time: on a loaded machine a 0.5 s gap (1 s simulated,
     # the default COM_OF_LOSS_T) would land the vehicle, so allow 3 s simulated.
     par.set_param_float("COM_OF_LOSS_T", 3.0)
-    autopilot = srv.call(lambda ap, t: ap.cfg.autopilot)
-    assert (autopilot.takeoff_alt_m, autopilot.offboard_loss_action, autopilot.offboard_loss_s) == (3.0, 4, 3.0)
+    assert par.get_param_float("COM_OF_LOSS_T") == 3.0
     with pytest.raises(ParamError) as perr:
         par.get_param_float("NO_SUCH_PARAM")
     assert perr.value.result == ParamResult.DOES_NOT_EXIST
 
-    act.arm()
-    assert srv.status().armed and tel.health().is_armable
+    act.arm()                                         # raises ActionError unless ACCEPTED
+    _until(tel.armed, 5.0, "HEARTBEAT to report armed")          # the 1 Hz heartbeat
     act.takeoff()
-    _until(lambda: srv.status().mode == "AUTO.LOITER", 20.0, "the take-off to end in AUTO.LOITER")
-    assert -srv.status().pos_ned[2] == pytest.approx(3.0, abs=0.15)               # MIS_TAKEOFF_ALT
+    _until(lambda: tel.flight_mode() == FlightMode.HOLD and srv.now() > 0, 20.0,
+           "the take-off to end in HOLD (AUTO.LOITER)")
     assert -tel.position_velocity_ned().position.down_m == pytest.approx(3.0, abs=0.8)   # PX4's estimate
 
-    # OFFBOARD: a setpoint stream first (MAVSDK streams the last one at 20 Hz), then start.
+    # OFFBOARD as MAVSDK's example enters it: one setpoint, then start() at once.
     off.set_velocity_ned(VelocityNedYaw(1.0, 0.0, 0.0, 90.0))
-    first = _until(lambda: srv.call(lambda ap, t: ap.state.sp_times[:1]), 5.0, "MAVSDK's first setpoint")[0]
-    _until(lambda: srv.now() > first + 1.2, 10.0, "1.2 s of stream")
-    off.start()
-    assert srv.status().mode == "OFFBOARD"
+    off.start()                                       # raises OffboardError unless ACCEPTED
+    assert off.is_active()
+    _until(lambda: tel.flight_mode() == FlightMode.OFFBOARD, 5.0, "HEARTBEAT to report OFFBOARD")
     # 1 m/s for 4 s is 4 m less the ramp (about 2.5-3 m); a frame or sign error moves
     # another way: the commanded axis must carry > 1.5 m and dominate the others.
     dn, de, dd = _moved(tel, srv, 4.0)
-    assert dn > 1.5 and dn > 2 * abs(de) and abs(dd) < 0.6, (dn, de, dd, srv.status())  # nose east
-    assert math.degrees(srv.status().yaw_ned) == pytest.approx(90.0, abs=10.0)
+    assert dn > 1.5 and dn > 2 * abs(de) and abs(dd) < 0.6, (dn, de, dd)  # nose east
+    assert tel.attitude_euler().yaw_deg == pytest.approx(90.0, abs=10.0)
     off.set_velocity_body(VelocityBodyYawspeed(1.0, 0.0, 0.0, 0.0))             # forward = east now
     dn, de, dd = _moved(tel, srv, 4.0)
-    assert de > 1.5 and de > 2 * abs(dn) and abs(dd) < 0.6, (dn, de, dd, srv.status())
+    assert de > 1.5 and de > 2 * abs(dn) and abs(dd) < 0.6, (dn, de, dd)
     off.set_velocity_body(VelocityBodyYawspeed(0.0, 1.0, 0.0, 0.0))             # right = south
     dn, de, dd = _moved(tel, srv, 4.0)
-    assert dn < -1.5 and -dn > 2 * abs(de) and abs(dd) < 0.6, (dn, de, dd, srv.status())
+    assert dn < -1.5 and -dn > 2 * abs(de) and abs(dd) < 0.6, (dn, de, dd)
     off.set_velocity_body(VelocityBodyYawspeed(0.0, 0.0, 0.5, 0.0))             # down
     dn, de, dd = _moved(tel, srv, 4.0)
-    assert dd > 1.0 and math.hypot(dn, de) < 1.2, (dn, de, dd, srv.status())   # the last segment's stop
-    y0 = srv.status().yaw_ned
+    assert dd > 1.0 and math.hypot(dn, de) < 1.2, (dn, de, dd)   # the last segment's stop
+    y0 = tel.attitude_euler().yaw_deg
     off.set_velocity_body(VelocityBodyYawspeed(0.0, 0.0, 0.0, 30.0))            # yaw rate, deg/s
     _moved(tel, srv, 2.0)
-    turned = math.degrees((srv.status().yaw_ned - y0 + math.pi) % (2 * math.pi) - math.pi)
-    assert 30.0 < turned < 70.0, (turned, srv.status())                                         # 60 deg less the lag
+    turned = (tel.attitude_euler().yaw_deg - y0 + 180.0) % 360.0 - 180.0
+    assert 30.0 < turned < 70.0, turned                                         # 60 deg less the lag
 
     # DO_SET_ACTUATOR: actuator 1 is actuator set 1 = PWM_AUX_FUNC1 = 301, output 9.
-    before = srv.call(lambda ap, t: ap.servos.raw())
     act.set_actuator(1, 0.5)
-    _until(lambda: abs(srv.call(lambda ap, t: ap.servos.raw())[8] - 1750) <= 2, 10.0, "output 9 at 1750 us")
-    after = srv.call(lambda ap, t: ap.servos.raw())
-    assert before[8] != after[8] and before[9:11] == after[9:11]
+    out = _servo_out(srv.port, 9, 1750, 10.0)
+    assert all(abs(out[i] - 1750) > 2 for i in (9, 10)), out        # outputs 10 and 11 untouched
 
     act.land()
-    assert srv.status().mode == "AUTO.LAND"
+    _until(lambda: tel.flight_mode() == FlightMode.LAND, 5.0, "LAND")
     _until(lambda: not tel.armed(), 30.0, "landed and disarmed")
-    s = srv.status()
-    assert s.landed and not s.armed and abs(s.pos_ned[2]) < 0.05
     _until(lambda: tel.landed_state() == LandedState.ON_GROUND, 5.0, "landed_state ON_GROUND")
+    assert abs(tel.position().relative_altitude_m) < 0.5                        # PX4's estimate

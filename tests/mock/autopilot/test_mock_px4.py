@@ -40,30 +40,32 @@ def test_takeoff_then_loiter(make_gcs):
     assert hb.autopilot == M.MAV_AUTOPILOT_PX4 and hb.custom_mode == PX4.modes["AUTO.LOITER"]
 
 
-def test_offboard_refused_without_prior_stream(make_gcs):
+def test_offboard_entry_follows_px4s_offboard_check(make_gcs):
+    """PX4's rule (commander's offboard check): the newest setpoint younger than COM_OF_LOSS_T
+    (1 s here), no warm-up and no rate. PX4 answers each DO_SET_MODE with two identical acks."""
     gcs, ap = _px4_flying(make_gcs)
-    gcs.command(M.MAV_CMD_DO_SET_MODE, 1, 6, 0)
+    gcs.command(M.MAV_CMD_DO_SET_MODE, 1, 6, 0)                 # no setpoint ever sent
     got = gcs.run(0.1)
-    assert acks(got, M.MAV_CMD_DO_SET_MODE) == [M.MAV_RESULT_TEMPORARILY_REJECTED]
-    assert any("Offboard" in t for t in texts(got))
-    # 0.5 s of stream is not enough either
-    gcs.run(0.5, 0.05, each=lambda t: gcs.send(setpoint()))
+    assert acks(got, M.MAV_CMD_DO_SET_MODE) == [M.MAV_RESULT_TEMPORARILY_REJECTED] * 2
+    assert "Switching to Offboard is currently not available" in texts(got)
+    assert ap.mode == "AUTO.LOITER"
+    # MAVSDK's offboard example: one setpoint, then the request a millisecond later.
+    gcs.send(setpoint(vel=(0.0, 1.0, 0.0)))
+    gcs.run(0.001)
     gcs.command(M.MAV_CMD_DO_SET_MODE, 1, 6, 0)
-    assert acks(gcs.run(0.05), M.MAV_CMD_DO_SET_MODE) == [M.MAV_RESULT_TEMPORARILY_REJECTED]
-    # too slow a stream (1 Hz) for 3 s is not enough
-    gcs.run(2.0, 0.05)
-    gcs.run(3.0, 1.0, each=lambda t: gcs.send(setpoint()))
-    gcs.send(M.MAVLink_set_mode_message(1, 1, OFFBOARD))
-    assert acks(gcs.run(0.05)) == [M.MAV_RESULT_TEMPORARILY_REJECTED]
-    # 10 Hz for 1.2 s: accepted
-    gcs.run(1.2, 0.1, each=lambda t: gcs.send(setpoint(vel=(0.0, 1.0, 0.0))))
-    gcs.send(M.MAVLink_set_mode_message(1, 1, OFFBOARD))
-    assert acks(gcs.run(0.05)) == [M.MAV_RESULT_ACCEPTED]
+    assert acks(gcs.run(0.02), M.MAV_CMD_DO_SET_MODE) == [M.MAV_RESULT_ACCEPTED] * 2
     assert ap.mode == "OFFBOARD"
     gcs.run(3.0, 0.1, each=lambda t: gcs.send(setpoint(vel=(0.0, 1.0, 0.0))))
     # PX4 SIH is 0.8 of a velocity step 3 s in (drag against a slow integrator); the truth
     # also carries the estimate's flown drift (0.08 m/s std): it follows, short of the command.
     assert 0.6 < ap.truth().vel_ned[1] < 0.95
+    # Back to LOITER; a stream older than COM_OF_LOSS_T no longer counts.
+    gcs.send(M.MAVLink_set_mode_message(1, 1, PX4.modes["AUTO.LOITER"]))
+    assert acks(gcs.run(0.05)) == [M.MAV_RESULT_ACCEPTED]       # SET_MODE: one ack
+    gcs.run(1.2)
+    gcs.send(M.MAVLink_set_mode_message(1, 1, OFFBOARD))
+    assert acks(gcs.run(0.05)) == [M.MAV_RESULT_TEMPORARILY_REJECTED]
+    assert ap.mode == "AUTO.LOITER"
 
 
 @pytest.mark.parametrize("action,mode", [(0, "AUTO.RTL"), (1, "AUTO.RTL"), (3, "AUTO.RTL"),
@@ -166,6 +168,7 @@ def test_px4_offboard_takes_off_from_the_ground_on_setpoints(make_gcs):
     gcs.command(M.MAV_CMD_DO_SET_MODE, 1, 6, 0)
     gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     got = gcs.run(0.1, 0.05, each=lambda t: gcs.send(up))
-    assert acks(got) == [M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_ACCEPTED]
+    assert acks(got, M.MAV_CMD_DO_SET_MODE) == [M.MAV_RESULT_ACCEPTED] * 2       # PX4 acks it twice
+    assert acks(got, M.MAV_CMD_COMPONENT_ARM_DISARM) == [M.MAV_RESULT_ACCEPTED]
     gcs.run(4.0, 0.05, each=lambda t: gcs.send(up))
     assert ap.mode == "OFFBOARD" and -ap.truth().pos_ned[2] > 2.0

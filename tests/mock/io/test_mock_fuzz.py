@@ -26,7 +26,8 @@ def test_every_command_acked_whatever_the_params(profile, command, params):
     gcs.run(2.2)
     gcs.command(command, *params)
     got = gcs.run(0.05)
-    assert [m.command for m in got if m.get_type() == "COMMAND_ACK"] == [command]
+    twice = profile == "px4" and command == M.MAV_CMD_DO_SET_MODE      # as PX4 acks it
+    assert [m.command for m in got if m.get_type() == "COMMAND_ACK"] == [command] * (2 if twice else 1)
     assert gcs.link.vehicle.handler_errors == 0
 
 
