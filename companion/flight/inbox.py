@@ -89,6 +89,11 @@ class InboxMixin:
         if self.profile.servo_outputs_comparable:
             bad = servo.mismatches(rec.pwm_us, self.servos.last_sent_pwm, cfg.joints, cfg.check_tolerance_us)
             text = f"SERVO_OUTPUT_RAW differs from the arm command on joints {bad}"
+        elif not (self.vehicle.armed() and self.vehicle.in_air()):
+            # PX4 disarmed: every output reads PWM_MAIN_DIS (900 us), whatever was commanded;
+            # after a landing the outputs drop before the 1 Hz heartbeat says disarmed, so the
+            # check waits for the landed state to say flying.
+            return
         else:       # actuator set indices are not output numbers: the command must show somewhere
             bad = servo.unseen(rec.pwm_us, self.servos.last_sent_pwm, cfg.check_tolerance_us)
             text = (f"the arm command of joints {bad} shows on no SERVO_OUTPUT_RAW output, although acked "

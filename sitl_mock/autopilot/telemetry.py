@@ -159,8 +159,15 @@ def gps_raw(ap: "Autopilot", t: float):
                                          12 if origin else 0)
 
 
+PX4_DISARMED_US = 900           # PWM_MAIN_DIS: what PX4's outputs carry while disarmed
+
+
 def servo_output(ap: "Autopilot", t: float):
+    """SERVO_OUTPUT_RAW. PX4 disarmed: every output, peripheral or motor, mapped or not,
+    reads PWM_MAIN_DIS (900 us); the actuator values come back at arming."""
     r = ap.servos.output()
+    if not ap.profile.is_ardupilot and not ap.state.armed:
+        r = [PX4_DISARMED_US] * len(r)
     return M.MAVLink_servo_output_raw_message(ap.state.time_boot_us(t) & 0xFFFFFFFF, 0, *r)
 
 

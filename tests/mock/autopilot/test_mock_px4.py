@@ -129,7 +129,13 @@ def test_do_set_actuator_and_no_do_set_servo(make_gcs):
     got = gcs.run(1.0)
     assert acks(got, M.MAV_CMD_DO_SET_ACTUATOR) == [M.MAV_RESULT_ACCEPTED]
     sor = [m for m in got if m.get_type() == "SERVO_OUTPUT_RAW"][-1]
-    assert (sor.servo9_raw, sor.servo10_raw, sor.servo11_raw) == (1750, 0, 1000)
+    assert {getattr(sor, f"servo{n}_raw") for n in range(1, 17)} == {900}       # disarmed: PWM_MAIN_DIS
+    gcs.run(1.5)
+    gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    got = gcs.run(1.0)
+    assert acks(got, M.MAV_CMD_COMPONENT_ARM_DISARM) == [M.MAV_RESULT_ACCEPTED]
+    sor = [m for m in got if m.get_type() == "SERVO_OUTPUT_RAW"][-1]
+    assert (sor.servo9_raw, sor.servo10_raw, sor.servo11_raw) == (1750, 0, 1000)   # armed: the commands
     # As PX4: acked whatever it does. Beyond [-1, 1] is clamped; set index 1 moves nothing.
     gcs.command(M.MAV_CMD_DO_SET_ACTUATOR, 2.0, nan, nan, nan, nan, nan, 0)
     got = gcs.run(1.0)
