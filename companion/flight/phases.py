@@ -301,9 +301,17 @@ def idle(c: Ctx, m: IdleMemory, now: float, est) -> Output:
 
 
 def done(c: Ctx, m: StopMemory, now: float, est) -> Output:
+    """Stopping (SIGTERM, the end): one zero-velocity setpoint if we were commanding. An
+    autopilot whose control mode lives on our stream (PX4's OFFBOARD) is also asked to
+    hold (AUTO.LOITER): once we are gone its stream-loss action would run, and that is the
+    operator's own COM_OBL_RC_ACT again (restored at exit), by default Return."""
     if m.was_commanding and not m.zero_sent:
         m.zero_sent = True
-        return Output(zero(f"stopping: {m.reason.text}", Hold.STOPPING))
+        hold = ()
+        if c.profile is not None and c.profile.prestream_s and not c.hb_lost \
+                and c.profile.is_control_mode(c.vehicle.mode() or 0) and c.vehicle.armed():
+            hold = (c.mode_request(c.profile.modes["hold"]),)
+        return Output(zero(f"stopping: {m.reason.text}", Hold.STOPPING), commands=hold)
     return Output(None)
 
 

@@ -163,3 +163,31 @@ def test_a_stop_request_mid_track_restores_too(tmp_path, stop):
     s = runner.summary()
     assert s["failsafes"] and s["failsafes"][0]["reason"] == stop
     assert s["autopilot_params"]["GUID_TIMEOUT"]["restored"] and _param(runner, "GUID_TIMEOUT") == 3.0
+
+
+def test_px4_sigterm_mid_track_leaves_the_vehicle_holding_not_returning(tmp_path):
+    """SIGTERM on PX4: the restore puts the operator's COM_OBL_RC_ACT back (0: Return without
+    RC), so the stream's end must not be what stops the vehicle: the companion asks for
+    AUTO.LOITER before it goes, and the vehicle holds where it was, 5 s after."""
+    cfg = load_config("missions/saddle_px4.toml", {"mission": {"duration_s": 30.0}})
+    box = {}
+
+    def each(r, lk):
+        box["lk"] = lk
+        if r.phase.value == "track":
+            box.setdefault("t", r.clock.now())
+            if r.clock.now() > box["t"] + 3.0:
+                r.request_stop("SIGTERM")
+                box.setdefault("pos", lk.autopilot.truth().pos_ned)
+    runner = fly_lockstep(cfg, _mock("px4"), keeper=ParamKeeper(tmp_path / "s.json"), each=each)
+    s = runner.summary()
+    assert s["failsafes"][0]["reason"] == "SIGTERM"
+    assert all(p["restored"] for p in s["autopilot_params"].values()), s["autopilot_params"]
+    lk = box["lk"]
+    ap = lk.autopilot
+    assert ap.cfg.autopilot.offboard_loss_action == 0           # the operator's (PX4's default) again
+    for _ in range(250):                                        # 5 s with nobody sending
+        lk.step(0.02)
+    assert ap.mode == "AUTO.LOITER" and ap.state.armed
+    moved = math.dist(ap.truth().pos_ned, box["pos"])
+    assert moved < 0.5 and math.hypot(*ap.truth().vel_ned[:2]) < 0.1, (moved, ap.truth().vel_ned)

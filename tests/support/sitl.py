@@ -257,3 +257,40 @@ def mission_path(name: str) -> str:
     """A shipped mission by name, or a sweep mission (config/sweeps/missions/NAME.toml)."""
     p = ROOT / "config" / "sweeps" / "missions" / f"{name}.toml"
     return str(p) if p.is_file() else name
+
+
+def free_px4_instance(start: int = 3) -> int:
+    """A PX4 instance (1-9) whose UDP ports are free: offboard 14540 + i (the companion's) and
+    14580 + i, GCS 18570 + i (the watcher's), payload, gimbal and SIH display links."""
+    for i in range(start, 10):
+        ports = (14540 + i, 14580 + i, 18570 + i, 14280 + i, 13030 + i, 19450 + i)
+        if all(port_free(p, socket.SOCK_DGRAM) for p in ports) and not Path(f"/tmp/px4-sock-{i}").exists():
+            return i
+    raise RuntimeError("no free PX4 SITL instance (1-9)")
+
+
+def start_px4(folder: Path, instance: int) -> Instance:
+    """PX4 SITL with the SIH quadrotor (airframe sihsim_quadx), instance ``instance``, its
+    working folder ``folder`` (new: fresh parameters, dataman and logs there, never in the
+    build folder). The companion listens on udpin 14540 + i (PX4's onboard link sends
+    there); the watcher talks to the GCS link's own port, 18570 + i."""
+    build = px4_paths()
+    assert not isinstance(build, str), build
+    folder.mkdir(parents=True, exist_ok=True)
+    log = folder / "px4.log"
+    env = dict(os.environ, PX4_SIM_MODEL="sihsim_quadx", PX4_SIMULATOR="sihsim")
+    cmd = [str(build / "bin" / "px4"), "-d", "-i", str(instance), "-w", str(folder), str(build / "etc")]
+    with open(log, "wb") as out:
+        proc = subprocess.Popen(cmd, cwd=folder, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
+                                start_new_session=True, env=env)
+    inst = Instance("PX4 SITL (SIH)", f"udpin:127.0.0.1:{14540 + instance}",
+                    f"udpout:127.0.0.1:{18570 + instance}", proc, folder, log)
+    end = time.monotonic() + 60.0
+    while time.monotonic() < end:           # rcS has run once the offboard link has started
+        if proc.poll() is not None:
+            raise RuntimeError(f"PX4 exited ({proc.returncode}) while starting: {tail(log)}")
+        if "Startup script returned successfully" in log.read_text(errors="replace"):
+            return inst
+        time.sleep(0.2)
+    inst.stop()
+    raise RuntimeError(f"PX4 did not finish its startup script within 60 s: {tail(log)}")
