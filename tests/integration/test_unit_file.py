@@ -34,8 +34,12 @@ def test_start_limits_are_in_the_unit_section():
 
 
 def test_documentation_points_to_a_file_the_install_creates():
+    """Every guide that installs the unit installs the page its Documentation= names."""
     doc = re.search(r"^Documentation=file://(\S+)$", UNIT.read_text(), re.M).group(1)
-    for guide in (ROOT / "README.md", ROOT / "docs" / "companion.md"):
+    guides = [p for p in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+              if "config/amm.service /etc/systemd/system/amm.service" in p.read_text()]
+    assert guides, "no guide installs config/amm.service"
+    for guide in guides:
         assert f"docs/companion.md {doc}" in guide.read_text(), f"{guide.name} does not install {doc}"
 
 
