@@ -16,8 +16,8 @@ companion parameter over the mission's. The plots (Fig. 6 and 7 as PNG)
 are drawn after the landing; ``--plots auto`` (the default) draws them
 against the built-in mock (``--sim``) and not against an autopilot, where
 this runs on the companion computer: matplotlib costs there nearly as much
-CPU as the whole flight and more than doubles the peak memory (README,
-Benchmarks). Progress goes to stderr; with
+CPU as the whole flight and more than doubles the peak memory (docs/results.md,
+Running light). Progress goes to stderr; with
 ``--json`` stdout carries exactly one JSON object. Exit code: 0 when the
 mission completed and the vehicle landed, 1 otherwise, 2 for bad input.
 """

@@ -1,4 +1,11 @@
-"""Every frame conversion of the project, and nowhere else a sign flip.
+"""The companion's frame conversions (the mock keeps its own, on purpose).
+
+The codec, the flight layer, the truth's scoring and the view's replay
+convert through these functions. One conversion is also written out
+inline: ``companion/cli/lockstep.py`` (``PhysicalError.sample``, lockstep
+scoring only) turns the mock's true NED pose into a configuration with the
+signs of :func:`ned_to_enu` and :func:`yaw_ned_to_enu` (docs/design.md
+section 2).
 
 World frame: ENU (x east, y north, z up; ROS REP-103). MAVLink LOCAL_NED is
 x north, y east, z down. Yaw in ENU is counter-clockwise from east; NED yaw

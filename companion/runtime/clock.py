@@ -1,4 +1,18 @@
-"""The one clock of a process: time is read here and nowhere else.
+"""The one clock of a process: the flight's time is read here.
+
+The loop, the scheduler, the flight step (its ``now``) and the logs take
+their time from one of these clocks, so a lockstep run has no wall clock in
+it. Other code reads ``time`` directly where wall-clock time itself is the
+point, never for the flight's time. At the time of writing, a grep of
+``companion/`` for ``time.time``, ``time.monotonic``, ``time.sleep`` and
+``time.perf_counter`` finds 47 such calls in 12 modules besides this one: 9 outside
+``companion/cli`` (``mavlink/link.py``: the TCP linger deadline at close;
+``runtime/app.py``: the signing timestamp's wall-clock start, and
+``wall_wait``, the real link's wait while parameters are restored;
+``runtime/progress.py``: the pacing of progress lines; ``view/server.py``:
+the pacing of the view's frames) and 38 in ``companion/cli`` (the
+benchmarks, the sweep's timers and progress, the mock launcher's start-up
+deadline; ``cli/sweep_flight.py`` also reads ``time.process_time``).
 
 Three clocks share one small interface (``now()``, ``sleep_until(t)``,
 ``unix_time(t)``):

@@ -198,7 +198,7 @@ class Config:
     gains: GainsConfig = param(GainsConfig())
     trajectory: TrajectoryConfig = param(TrajectoryConfig())
     simulation: SimulationConfig = param(SimulationConfig())
-    # --- the companion process's sections (companion/flight_config.py) ---
+    # --- the companion process's sections (companion/settings/sections.py) ---
     link: LinkConfig = param(LinkConfig())
     rate: RateConfig = param(RateConfig())
     profile: ProfileConfig = param(ProfileConfig())
