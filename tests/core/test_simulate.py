@@ -29,7 +29,7 @@ def test_error_converges_below_a_millimetre(saddle_run):
     _cfg, res = saddle_run
     norm = np.linalg.norm(res.e, axis=1)
     assert norm[-1] < 1e-3
-    assert np.all(norm[res.t >= 20.0] < 1e-7)       # README: max 3.2e-9 m after 20 s
+    assert np.all(norm[res.t >= 20.0] < 1e-7)       # docs/results.md: max 5.0e-12 m after 20 s
 
 
 def test_lyapunov_function_never_increases(saddle_run):
@@ -59,7 +59,7 @@ def test_closed_loop_obeys_the_error_dynamics(saddle_run):
 
 
 def test_summary_figures(saddle_run):
-    """The README's table (``amm simulate --trajectory saddle --duration 60 --json``):
+    """The table of docs/results.md (``amm simulate --trajectory saddle --duration 60 --json``):
     initial error 1.133 m, max after 20 s 5.0e-12 m, 0 of 6000 V increases, 0 %
     saturated, corrective peak 100 % of L (K = 3: the tanh is at its bound while
     the initial metre closes; nothing is scaled). The error after settling is held

@@ -3,9 +3,9 @@ deterministic figures are pinned (``python -m pytest -q -s tests/integration/tes
 prints them). No absolute time is asserted: the machine is shared.
 
 Floors: the controller's closed-form step against the numpy ``pinv`` baseline
-timed interleaved in the same run (README 10.5-10.8x; load slows both alike,
+timed interleaved in the same run (docs/results.md 10.5-10.8x; load slows both alike,
 the floor at half the claim leaves room for the spread of a quick run); the
-mock's lockstep real-time factor (README 81-107 idle; the floor of 15 holds
+mock's lockstep real-time factor (docs/results.md 81-107 idle; the floor of 15 holds
 with the other core saturated and still means a 60 s flight in 4 s).
 
 The light section flies the short mission in real time against ``amm sitl``
@@ -55,7 +55,7 @@ def test_bench_ratio_floors(bench):
 @pytest.mark.slow
 @pytest.mark.timeout(420)
 def test_bench_deterministic_figures_match_the_pins(bench):
-    """The bench's budget and flown rows are the figures the README's benchmark
+    """The bench's budget and flown rows are the figures docs/results.md's benchmark
     table quotes: the same as the pinned lockstep flights and budget."""
     assert bench["budget.arm_every_cycle.57600.fraction_of_link"] == pytest.approx(1.71, rel=0.05)
     assert bench["budget.arm_every_cycle.57600.level"] == "refuse"

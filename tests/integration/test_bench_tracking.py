@@ -1,5 +1,5 @@
 """amm bench --only tracking's own parts: the error spectrum, and that its last
-cumulative row is the shipped defaults (so the README's table ends on them)."""
+cumulative row is the shipped defaults (so the table in docs/results.md ends on them)."""
 
 from __future__ import annotations
 

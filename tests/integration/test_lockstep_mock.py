@@ -1,6 +1,6 @@
 """The runner against sitl_mock's own lockstep harness (no sockets): deterministic.
 
-These flights pin the README's flown figures (``python -m pytest -q -s
+These flights pin the flown figures of docs/results.md (``python -m pytest -q -s
 tests/integration/test_lockstep_mock.py`` prints them). A lockstep flight is a
 pure function of the configuration, so the tolerance is a few percent: wide
 enough for a change of platform's floating point, far inside the effects the
@@ -17,12 +17,12 @@ from companion.settings.config import load_config
 
 REL = 0.03          # deterministic lockstep: a few percent
 
-#: the README's missions (shipped names)
+#: the missions of docs/results.md (shipped names)
 MISSIONS = {"saddle": "missions/saddle.toml", "short": "missions/short.toml",
             "circle_021": "sweeps/missions/circle_021.toml", "lemniscate": "sweeps/missions/lemniscate.toml",
             "circle_1mps": "sweeps/missions/circle_1mps.toml", "waypoints": "sweeps/missions/waypoints.toml"}
 
-#: (mission, variant) -> the README's figures with the shipped defaults, metres (and B/s while tracking)
+#: (mission, variant) -> docs/results.md's figures with the shipped defaults, metres (and B/s while tracking)
 PINNED = {
     ("saddle", ""): {"rms_error_m": 0.00107, "max_error_m": 0.002354, "physical_rms_error_m": 0.00107,
                      "true_rms_error_m": 0.004823, "true_max_error_m": 0.010214},
@@ -68,7 +68,7 @@ def test_flown_figures_pinned(name, variant):
     s = flown(name, variant)
     assert s["completed"] and s["landed"] and s["failsafes"] == []
     for key, claim in PINNED[(name, variant)].items():
-        print(f"\nfigure: lockstep {name} {variant or 'shipped'} {key} = {s[key]:.6g} (README {claim:g}, +-{REL:.0%})")
+        print(f"\nfigure: lockstep {name} {variant or 'shipped'} {key} = {s[key]:.6g} (results {claim:g}, +-{REL:.0%})")
         assert s[key] == pytest.approx(claim, rel=REL), (key, s[key], claim)
 
 
@@ -88,16 +88,16 @@ def test_the_tracking_goals_hold_with_one_set_of_shipped_defaults():
 
 
 def test_acceleration_feedforward_ratio_pinned():
-    """README: the acceleration feedforward alone divides the saddle's error by
+    """docs/results.md: the acceleration feedforward alone divides the saddle's error by
     about 4 and the 1 m/s circle's by about 9 (the rest of the defaults kept)."""
     for name, claim in (("saddle", 0.2563), ("circle_1mps", 0.1133)):
         ratio = flown(name)["rms_error_m"] / flown(name, "no_accel_ff")["rms_error_m"]
-        print(f"\nfigure: {name} accel_ff on / off rms ratio = {ratio:.4f} (README {claim:g})")
+        print(f"\nfigure: {name} accel_ff on / off rms ratio = {ratio:.4f} (results.md {claim:g})")
         assert ratio == pytest.approx(claim, rel=REL)
 
 
 def test_tracking_stream_fraction_of_57600_baud():
-    """README: 3583 B/s while tracking with the arm at a 57600-baud link's rate,
+    """docs/results.md: 3583 B/s while tracking with the arm at a 57600-baud link's rate,
     62 % of 57600 baud, 31 % of 115200 (flown, counted)."""
     rate = flown("saddle", "57600")["bytes_per_s_tracking"]
     assert rate is not None, flown("saddle", "57600")["phases"]          # it did track
@@ -109,7 +109,7 @@ def test_tracking_stream_fraction_of_57600_baud():
 def test_body_ned_frame_flies_the_same(name):
     """BODY_NED setpoints (rotated by the heading) fly the LOCAL_NED figures: the
     two differ only by the rounding of the rotation, which now and then moves a
-    joint's integer PWM by 1 us a cycle earlier or later (measured 2.6e-3
+    joint's integer PWM by 1 us a cycle earlier or later (measured 1.5e-3 to 5.4e-3
     relative on the rms); a sign or axis error in either conversion wrecks the
     tracking, by far more than these tolerances."""
     a, b = flown(name), flown(name, frame="BODY_NED")

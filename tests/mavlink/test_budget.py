@@ -1,8 +1,8 @@
-"""The README's link-budget figures, pinned to +-5 % (``python -m pytest -q -s
+"""The link-budget figures of docs/results.md, pinned to +-5 % (``python -m pytest -q -s
 tests/mavlink/test_budget.py`` prints them).
 
 Sizes are measured with pymavlink (:func:`companion.runtime.app.measured_sizes`,
-what ``amm fly`` checks at start); the plans are the README's: 50 Hz
+what ``amm fly`` checks at start); the plans are those of docs/results.md: 50 Hz
 setpoints, a 1 Hz heartbeat, three joints commanded every cycle (refused)
 or at the bounded rate.
 """
@@ -22,7 +22,7 @@ def _plan(arm_hz: float) -> budget.Plan:
 
 
 def test_setpoints_alone_are_57_percent_of_57600_baud():
-    """README: the command stream while tracking is 57 % of 57600 baud, 28 % of 115200
+    """docs/results.md: the command stream while tracking is 57 % of 57600 baud, 28 % of 115200
     (setpoints + heartbeat: the arm moves too little to be commanded often)."""
     s = measured_sizes()
     out, _back = budget.planned_bytes_per_s(_plan(0.0), s)
@@ -33,7 +33,7 @@ def test_setpoints_alone_are_57_percent_of_57600_baud():
 
 
 def test_arm_every_cycle_is_171_percent_and_refused():
-    """README: arm commands every cycle would be 9871 B/s: 171 % / 86 %, refused."""
+    """docs/results.md: arm commands every cycle would be 9871 B/s: 171 % / 86 %, refused."""
     s = measured_sizes()
     v57, v115 = (budget.check(_plan(50.0), s, baud) for baud in (57600, 115200))
     print(f"\nfigure: budget arm every cycle {v57.bytes_per_s_out:.0f} B/s = {v57.fraction:.1%} of 57600, "

@@ -80,7 +80,7 @@ def test_link_cut_mid_track_stops_holds_and_never_resumes(action, timeout):
     assert f.lk.autopilot.params.get("GUID_TIMEOUT") == pytest.approx(0.5)
     t_stop = next(t for t, st in f.truth if t > t_cut and math.hypot(*st.vel_ned[:2]) < 0.1)
     assert t_stop - t_cut < 0.5 + 2.0, t_stop - t_cut          # timeout + braking (~1.4 s)
-    assert t_stop - t_cut == pytest.approx(1.84, abs=0.1)      # README: below 0.1 m/s ~1.9 s after
+    assert t_stop - t_cut == pytest.approx(1.84, abs=0.1)      # docs/results.md: below 0.1 m/s 1.84 s after
     print(f"\nfigure: link cut ({action}, {timeout} s): last moving setpoint {last_moving(f) - t_cut:.2f} s, "
           f"failsafe {fs['time'] + f.runner.t_start - t_cut:.2f} s, below 0.1 m/s {t_stop - t_cut:.2f} s after the cut")
     # the state is re-acquired once the link is back

@@ -21,7 +21,7 @@ from tests.support.relhelpers import fast_mock, fly, mission, moving
 
 MISSIONS = 62                  # one random fault each; >= 30 simulated minutes
 SEED = 20261213
-SIM_MIN_S = 30 * 60.0          # README: "a 30-minute seeded soak"
+SIM_MIN_S = 30 * 60.0          # docs/results.md: 30 simulated minutes, seeded
 RSS_BOUND_MB = 20.0
 WARMUP = 3
 
