@@ -27,11 +27,14 @@ class Estimator:
         self.sensors.p = p
 
     def flown(self, demand: Demand, t: float) -> Demand:
-        """The demand as the inner loop flies it. With PX4's estimate error its
+        """The demand as the inner loop flies it. ArduPilot's velocity loop regulates its EKF's
+        velocity, the truth plus a slow error (:meth:`Sensors.ap_velocity_error`). With PX4's estimate error its
         velocity loop holds the *estimated* velocity, so the vehicle drifts by the
         estimate's slow velocity error, which the estimated velocity does not show
         (the sensors add it back to the reported velocity while it is flown)."""
         s = self.sensors
+        if s.ardupilot_error and demand.kind in ("vel", "pos", "accel"):
+            return dataclasses.replace(demand, vel_est_err=s.ap_velocity_error(t))
         if not s.px4_error or demand.kind != "vel":
             return demand
         drift = s.fly(t)

@@ -45,7 +45,8 @@ class DynamicsParams:
     speed_dn_max: float = param(1.5, unit="m/s", gt=0.0, doc="WPNAV_SPEED_DN")
     kp_pos_xy: float = param(0.56, unit="1/s", min=0.0, doc="PSC_POSXY_P")
     kp_vel_xy: float = param(1.75, unit="1/s", min=0.0, doc="PSC_VELXY_P")
-    ki_vel_xy: float = param(2.2, unit="1/s^2", min=0.0, doc="PSC_VELXY_I")
+    ki_vel_xy: float = param(1.0, unit="1/s^2", min=0.0,
+                             doc="PSC_VELXY_I (ArduCopter's default; the circle's steady radial error on SITL)")
     kp_pos_z: float = param(1.12, unit="1/s", min=0.0, doc="PSC_POSZ_P")
     kp_vel_z: float = param(1.35, unit="1/s", min=0.0, doc="PSC_VELZ_P")
     ki_vel_z: float = param(0.05, unit="1/s^2", min=0.0, doc="integrator of the vertical loop")
@@ -112,9 +113,17 @@ class NoiseParams:
     vel_std: float = param(0.0, unit="m/s", min=0.0)
     att_std: float = param(0.0, unit="rad", min=0.0)
     seed: int = param(2, min=0)
-    estimate: str = param("auto", choices=("auto", "off", "px4"),
-                          doc="PX4 SIH's estimate error on position telemetry: auto = on for the px4 "
-                              "profile only (ArduPilot SITL's estimate is near the truth)")
+    estimate: str = param("auto", choices=("auto", "off", "px4", "ardupilot"),
+                          doc="the estimate's error model: auto = the profile's own (PX4 SIH's for px4, "
+                              "ArduCopter SITL's EKF velocity error for ardupilot)")
+    ap_vel_err_std_ned: tuple[float, ...] = param((0.006, 0.006, 0.003), unit="m/s", length=3, min=0.0,
+                                                  doc="ArduPilot estimate: velocity error its loop regulates "
+                                                      "(fitted: the lockstep saddle's rms to ArduCopter SITL's; "
+                                                      "its position rate - velocity on SITL 0.0105 / 0.0042 / "
+                                                      "0.0046 std)")
+    ap_vel_err_tau_s: tuple[float, ...] = param((10.0, 10.0, 1.5), unit="s", length=3, gt=0.0,
+                                                doc="ArduPilot estimate: that error's correlation time per axis "
+                                                    "(SITL: 1/e of the autocorrelation 14 / 6 / 1.4 s)")
     px4_vel_std_ned: tuple[float, ...] = param((0.01, 0.046, 0.034), unit="m/s", length=3, min=0.0,
                                                doc="PX4 estimate: fast velocity error per axis (with the flown "
                                                    "drift's residual: SIH at rest 0.028 / 0.055 / 0.034 std)")

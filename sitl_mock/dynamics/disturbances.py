@@ -53,6 +53,8 @@ class Sensors:
         self.pos_err = [0.0, 0.0, 0.0]
         self.vel_err = [0.0, 0.0, 0.0]
         self.drift = [0.0, 0.0, 0.0]      # estimate - truth velocity PX4's loops fly on
+        self.ap_err = [0.0, 0.0, 0.0]     # ArduPilot EKF: estimate - truth velocity
+        self.ap_t: float | None = None
         self.last_t: float | None = None
         self.flown_t: float | None = None   # when the drift was last flown (fly)
 
@@ -70,14 +72,38 @@ class Sensors:
         e = self.p.estimate
         return e == "px4" or (e == "auto" and self.estimate_error)
 
+    @property
+    def ardupilot_error(self) -> bool:
+        e = self.p.estimate
+        return e == "ardupilot" or (e == "auto" and not self.estimate_error)
+
+    def ap_velocity_error(self, t: float) -> tuple[float, float, float]:
+        """ArduPilot's EKF velocity error at ``t`` (Gauss-Markov per axis, seeded): its velocity
+        loop regulates truth + this, its telemetry reports truth + this, and its position
+        estimate is the truth's, so the vehicle holds an offset of error / PSC_POSXY_P."""
+        if not self.ardupilot_error:
+            return (0.0, 0.0, 0.0)
+        dt = 0.0 if self.ap_t is None else t - self.ap_t
+        if self.ap_t is None or dt > 0.0:
+            self.ap_t = t
+            p, e = self.p, self.ap_err
+            for i in range(3):
+                std, tau = p.ap_vel_err_std_ned[i], p.ap_vel_err_tau_s[i]
+                a = math.exp(-dt / tau) if dt > 0.0 else 0.0
+                e[i] = a * e[i] + std * math.sqrt(1.0 - a * a) * self.rng.gauss(0.0, 1.0) if std > 0.0 else 0.0
+        return (self.ap_err[0], self.ap_err[1], self.ap_err[2])
+
     def measure(self, tr: VehicleTruth) -> VehicleTruth:
         p = self.p
         px4 = self.px4_error
-        if p.pos_std == 0.0 and p.vel_std == 0.0 and p.att_std == 0.0 and not px4:
+        ap = self.ardupilot_error and any(p.ap_vel_err_std_ned)
+        if p.pos_std == 0.0 and p.vel_std == 0.0 and p.att_std == 0.0 and not px4 and not ap:
             return tr
         n = self._n
         pos = tuple(a + n(p.pos_std) for a in tr.pos_ned)
         vel = tuple(a + n(p.vel_std) for a in tr.vel_ned)
+        if ap:
+            vel = tuple(a + e for a, e in zip(vel, self.ap_velocity_error(tr.t_s)))
         if px4:
             self.advance(tr.t_s)
             pos = tuple(a + e for a, e in zip(pos, self.pos_err))

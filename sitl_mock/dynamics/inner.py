@@ -135,7 +135,8 @@ class InnerLoop:
         vcn = vt[0] + p.kp_pos_xy * (pt[0] - x[0])
         vce = vt[1] + p.kp_pos_xy * (pt[1] - x[1])
         vcd = vt[2] + p.kp_pos_z * (pt[2] - x[2])
-        evn, eve, evd = vcn - x[3], vce - x[4], vcd - x[5]
+        ve_err = d.vel_est_err                # the loop regulates the estimated velocity
+        evn, eve, evd = vcn - x[3] - ve_err[0], vce - x[4] - ve_err[1], vcd - x[5] - ve_err[2]
         self.i_xy[0] += p.ki_vel_xy * evn * h
         self.i_xy[1] += p.ki_vel_xy * eve * h
         self.i_z += p.ki_vel_z * evd * h

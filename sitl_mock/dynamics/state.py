@@ -32,7 +32,10 @@ class Demand:
     acceleration feeds the shaper forward and advances the velocity input
     between setpoints; ``stamp`` tells a new setpoint from the same one). Yaw: ``yaw_ned`` an angle when not None,
     else ``yaw_rate_ned``. ``climb_max``/``descent_max`` optionally tighten
-    the vertical speed limits (take-off, landing).
+    the vertical speed limits (take-off, landing). ``vel_est_err``: the velocity
+    estimate's error (estimate - truth), which the autopilot's velocity loop
+    regulates along with the truth (ArduPilot's EKF: a slow error of about
+    1 cm/s that its position loop then holds as an offset).
     """
     kind: str = "off"
     vel_ned: Vec3 = (0.0, 0.0, 0.0)
@@ -43,6 +46,7 @@ class Demand:
     climb_max: float | None = None
     descent_max: float | None = None
     stamp: float | None = None     # when the setpoint behind it arrived: a new one restarts the input
+    vel_est_err: Vec3 = (0.0, 0.0, 0.0)   # the velocity estimate's error the velocity loop feeds back
 
 
 @dataclass(frozen=True)

@@ -21,9 +21,9 @@ REC = Path(__file__).resolve().parents[1] / "data" / "arducopter_sitl_steps.csv"
 pytestmark = [pytest.mark.timeout(120)]
 
 #: docs/results.md: RMS(mock - real) / RMS(command), calibrated mock
-SCORES = {"vn": 0.027, "ve": 0.049, "vd": 0.035, "yaw_rate": 0.046}
+SCORES = {"vn": 0.038, "ve": 0.064, "vd": 0.040, "yaw_rate": 0.046}
 #: docs/results.md: a 1 m/s step reaches 10/50/63/90 % at (mock) ... (ArduCopter SITL ...)
-STEP_MOCK = {"step_t10_s": 0.30, "step_t50_s": 0.60, "step_t63_s": 0.72, "step_t90_s": 1.20}
+STEP_MOCK = {"step_t10_s": 0.30, "step_t50_s": 0.60, "step_t63_s": 0.72, "step_t90_s": 1.24}
 STEP_SITL = {"step_t10_s": 0.32, "step_t50_s": 0.62, "step_t63_s": 0.74, "step_t90_s": 1.24}
 SAMPLE_S = 0.02
 

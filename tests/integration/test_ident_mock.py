@@ -26,8 +26,17 @@ import pytest
 
 from companion.flight.ident import AXES, LagIdentifier
 from sitl_mock.calibration import _airborne, _velocity_setpoint
-from sitl_mock.config import MockConfig
-from tests.integration.test_lockstep_mock import flown
+from companion.cli.lockstep import fly_lockstep
+from sitl_mock.config import MockConfig, with_changes
+from tests.integration.test_lockstep_mock import _cfg
+
+#: The mock without its estimate's velocity error: the fit is checked against the dynamics
+#: themselves (that error, about 0.006 m/s, is 5-10 % of the saddle's commands).
+CLEAN = with_changes(MockConfig(), "noise", estimate="off")
+
+
+def flown(name, variant):
+    return fly_lockstep(_cfg(name, variant), CLEAN).summary()
 
 TOL_S = 0.1
 AMPLITUDES = (0.05, 0.1, 0.2)
@@ -35,7 +44,7 @@ AMPLITUDES = (0.05, 0.1, 0.2)
 
 def step_fits(axis: int, amplitude: float, hold_s: float = 5.0):
     """The FOPDT fit of the mock's response to +A, 0, -A, 0 on one axis (0 n, 1 e, 2 d)."""
-    gcs = _airborne(MockConfig(), 5.0)
+    gcs = _airborne(CLEAN, 5.0)
     idt = LagIdentifier(0.02, min_command_std=0.0)
     for level in (amplitude, 0.0, -amplitude, 0.0):
         for _ in range(int(round(hold_s / 0.02))):

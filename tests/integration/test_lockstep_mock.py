@@ -24,16 +24,16 @@ MISSIONS = {"saddle": "missions/saddle.toml", "short": "missions/short.toml",
 
 #: (mission, variant) -> docs/results.md's figures with the shipped defaults, metres (and B/s while tracking)
 PINNED = {
-    ("saddle", ""): {"rms_error_m": 0.00107, "max_error_m": 0.002354, "physical_rms_error_m": 0.00107,
-                     "true_rms_error_m": 0.004823, "true_max_error_m": 0.010214},
-    ("short", ""): {"rms_error_m": 0.001089, "max_error_m": 0.002449},
-    ("circle_021", ""): {"rms_error_m": 0.00117, "max_error_m": 0.002522},
-    ("lemniscate", ""): {"rms_error_m": 0.001139, "max_error_m": 0.002621},
-    ("circle_1mps", ""): {"rms_error_m": 0.014373, "max_error_m": 0.02254, "physical_rms_error_m": 0.014312},
-    ("waypoints", ""): {"rms_error_m": 0.006843, "final_error_m": 0.001616},
-    ("saddle", "no_accel_ff"): {"rms_error_m": 0.004175},
-    ("circle_1mps", "no_accel_ff"): {"rms_error_m": 0.126858},
-    ("saddle", "57600"): {"bytes_per_s_tracking": 3583.0},
+    ("saddle", ""): {"rms_error_m": 0.001816, "max_error_m": 0.003822, "physical_rms_error_m": 0.001855,
+                     "true_rms_error_m": 0.005021, "true_max_error_m": 0.010491},
+    ("short", ""): {"rms_error_m": 0.002132, "max_error_m": 0.003711},
+    ("circle_021", ""): {"rms_error_m": 0.001842, "max_error_m": 0.003907},
+    ("lemniscate", ""): {"rms_error_m": 0.002062, "max_error_m": 0.004899},
+    ("circle_1mps", ""): {"rms_error_m": 0.016051, "max_error_m": 0.030827, "physical_rms_error_m": 0.01597},
+    ("waypoints", ""): {"rms_error_m": 0.008015, "final_error_m": 0.002784},
+    ("saddle", "no_accel_ff"): {"rms_error_m": 0.004497},
+    ("circle_1mps", "no_accel_ff"): {"rms_error_m": 0.139748},
+    ("saddle", "57600"): {"bytes_per_s_tracking": 3563.6},
 }
 
 #: the variants: changes on top of the shipped defaults
@@ -89,8 +89,9 @@ def test_the_tracking_goals_hold_with_one_set_of_shipped_defaults():
 
 def test_acceleration_feedforward_ratio_pinned():
     """docs/results.md: the acceleration feedforward alone divides the saddle's error by
-    about 4 and the 1 m/s circle's by about 9 (the rest of the defaults kept)."""
-    for name, claim in (("saddle", 0.2563), ("circle_1mps", 0.1133)):
+    about 2.5 (the rest is the EKF velocity error the mock now carries, as ArduCopter
+    SITL's) and the 1 m/s circle's by about 9 (the rest of the defaults kept)."""
+    for name, claim in (("saddle", 0.404), ("circle_1mps", 0.1149)):
         ratio = flown(name)["rms_error_m"] / flown(name, "no_accel_ff")["rms_error_m"]
         print(f"\nfigure: {name} accel_ff on / off rms ratio = {ratio:.4f} (results.md {claim:g})")
         assert ratio == pytest.approx(claim, rel=REL)

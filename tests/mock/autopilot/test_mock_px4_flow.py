@@ -113,9 +113,22 @@ def test_px4_estimate_errors_as_declared():
     assert statistics.pstdev(m.vel_ned[0] for m in got) == pytest.approx(want, rel=0.15)
 
 
-def test_ardupilot_estimate_is_the_truth_by_default():
-    s = Sensors(NoiseParams(), estimate_error=False)
+def test_ardupilot_estimate_is_the_truth_plus_its_ekf_velocity_error():
+    """ArduPilot: the position is the truth's; the velocity carries the EKF's slow error
+    (Gauss-Markov per axis, the declared std and correlation time), which its velocity loop
+    regulates (Estimator.flown); estimate = "off" reports the truth itself."""
+    p = NoiseParams()
+    s = Sensors(p, estimate_error=False)
+    got = [s.measure(_rest(0.2 * k)) for k in range(30000)]       # 100 min: >500 correlation times
+    assert all(m.pos_ned == _rest(0.0).pos_ned for m in got)
+    for i, (want, tau) in enumerate(zip(p.ap_vel_err_std_ned, p.ap_vel_err_tau_s)):
+        v = [m.vel_ned[i] for m in got]
+        assert statistics.pstdev(v) == pytest.approx(want, rel=0.15)
+        lag = max(1, round(tau / 0.2))
+        mean = statistics.fmean(v)
+        ac = sum((a - mean) * (b - mean) for a, b in zip(v, v[lag:])) / ((len(v) - lag) * statistics.pvariance(v))
+        assert ac == pytest.approx(math.exp(-lag * 0.2 / tau), abs=0.1)              # 1/e at tau
     tr = _rest(1.0)
-    assert s.measure(tr) is tr
     off = Sensors(NoiseParams(estimate="off"), estimate_error=True)
     assert off.measure(tr) is tr
+    assert Sensors(NoiseParams(estimate="off"), estimate_error=False).measure(tr) is tr

@@ -9,7 +9,7 @@ from pymavlink.dialects.v20 import ardupilotmega as M
 
 from tests.support.mockhelpers import fast_config, fly_to
 from sitl_mock.dynamics.arm import ArmReaction, link_moment_frd
-from sitl_mock.config import ArmParams, ServoParams
+from sitl_mock.config import ArmParams, ServoParams, with_changes
 from sitl_mock.io.lockstep import GroundStation, Lockstep
 from sitl_mock.dynamics.servos import Servos
 
@@ -46,7 +46,8 @@ def test_reaction_integrates_to_minus_moment_over_mass():
 
 
 def test_closed_loop_rejects_the_arm_swing():
-    gcs = GroundStation(Lockstep(fast_config()))
+    # the estimate's velocity error off: it moves the truth by itself (error / PSC_POSXY_P)
+    gcs = GroundStation(Lockstep(with_changes(fast_config(), "noise", estimate="off")))
     fly_to(gcs, 5.0)
     ap = gcs.link.autopilot
     for n in (9, 10, 11):
