@@ -114,7 +114,7 @@ def test_sigterm_mid_track_stops_the_vehicle_and_restores_parameters(copter, tmp
         assert before and before[-1][2] > 0.6, f"not flying the circle at speed: {before[-3:]}"
         t_sig = time.monotonic()
         os.killpg(proc.pid, signal.SIGTERM)
-        rest, _ = proc.communicate(timeout=30.0)
+        _, rest = proc.communicate(timeout=30.0)
         lines += rest.splitlines()
         exit_s = time.monotonic() - t_sig
         after = w.positions(8.0)
