@@ -273,6 +273,7 @@ def test_short_mission_completes_under_30pct_loss_and_100ms_delay_lockstep():
     assert s["rms_error_m"] < 0.01
     print(f"\nfigure: lockstep short, 30 % loss + 100 ms delay: rms {s['rms_error_m'] * 100:.2f} cm vs "
           f"clean {clean['rms_error_m'] * 100:.2f} cm ({s['rms_error_m'] / clean['rms_error_m']:.2f}x)")
-    # deterministic (seeded faults, lockstep): the ratio to a few percent (measured 6.02x)
-    assert s["rms_error_m"] / clean["rms_error_m"] == pytest.approx(6.02, rel=0.05)
+    # deterministic (seeded faults, lockstep): the ratio to a few percent (measured 3.31x: 0.67 cm
+    # against a clean 0.20 cm, which carries the estimate error calibrated to ArduCopter SITL)
+    assert s["rms_error_m"] / clean["rms_error_m"] == pytest.approx(3.31, rel=0.05)
     finite_setpoints(f)

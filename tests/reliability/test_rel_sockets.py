@@ -169,7 +169,7 @@ def test_saddle_completes_under_30pct_loss_and_100ms_delay(proc, mock_server, tm
     # The lossy link's error, bounded absolutely: with the tracking defaults the clean error is
     # 0.12 cm, so a ratio to it measures the machine, not the link (measured idle 0.42 cm, 3.5x;
     # with both cores saturated 1.00 cm, 8.5x). The deterministic ratio is pinned in lockstep
-    # (test_rel_lockstep.py: 6.02x on `short`).
+    # (test_rel_lockstep.py: 3.31x on `short`).
     assert lossy["rms_error_m"] < 0.02
 
 
