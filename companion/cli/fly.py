@@ -31,7 +31,7 @@ import math
 import sys
 from pathlib import Path
 
-from companion.runtime import app, servobus
+from companion.runtime import app, outdir, servobus
 from companion.settings.config import load_config
 from companion.runtime.flightlog import CycleCsv, TlogWriter
 from companion.mavlink.link import Link, LinkConfigError, parse_url
@@ -77,14 +77,18 @@ def parse(argv):
         args = parser().parse_args(argv)
     except SystemExit as exc:
         return None, int(exc.code or 0)
-    if not (args.speedup > 0 and math.isfinite(args.speedup)):
-        print("amm fly: --speedup must be a positive number", file=sys.stderr)
+    if app.speedup_problem(args.speedup):
+        print(f"amm fly: {app.speedup_problem(args.speedup)}", file=sys.stderr)
         return None, 2
     if args.sim and args.connect:
         print("amm fly: --sim and --connect exclude each other", file=sys.stderr)
         return None, 2
     if args.lockstep and not args.sim:
         print("amm fly: --lockstep needs --sim (it flies the built-in mock)", file=sys.stderr)
+        return None, 2
+    if args.lockstep and args.view:
+        print("amm fly: --lockstep --view: a lockstep flight runs faster than real time, so there is nothing "
+              "to watch live; fly it, then replay it with amm view DIR", file=sys.stderr)
         return None, 2
     if args.lockstep and (args.speedup != 1.0 or args.signing_key or args.baud):
         print("amm fly: --lockstep runs as fast as it can, unsigned, without a serial link: "
@@ -132,8 +136,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.lockstep:
             from companion.cli import sweep_flight
             mock = sweep_flight.mock_config(args.mock_sets, args.seed, cfg, source="--mock-set")
+        outdir.prepare(args.out)                # the logs' folder: usable, before anything is sent
         bus = servobus.make_bus(cfg)            # a direct servos.bus, or None
-    except (ConfigError, LinkConfigError, view_hooks.ViewAddressError) as err:
+    except (ConfigError, LinkConfigError, view_hooks.ViewAddressError, outdir.OutDirError) as err:
         print(f"amm fly: {err}", file=sys.stderr)
         return 2
     try:
@@ -225,6 +230,9 @@ def fly_lockstep(cfg, mock, args, duration: float, bus=None) -> int:
     from companion.cli import sweep_flight
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if cfg.view.enabled:
+        app.stderr_note(0.0, f"{cfg.source}: view.enabled is ignored: a lockstep flight runs faster than "
+                             f"real time; replay it with amm view {out}")
     tlog = TlogWriter(out / "flight.tlog")
     csv = CycleCsv(out / "cycles.csv")
     try:

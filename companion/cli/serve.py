@@ -23,7 +23,7 @@ import sys
 import time
 from pathlib import Path
 
-from companion.runtime import app, servobus
+from companion.runtime import app, outdir, servobus
 from companion.settings.config import load_config
 from companion.runtime.flightlog import CycleCsv, TlogWriter
 from companion.mavlink.link import Link, LinkConfigError
@@ -86,10 +86,12 @@ def main(argv: list[str] | None = None) -> int:
         core = app.make_core(cfg)
         app.track_duration(cfg, core)
         endpoint = app.endpoint_of(cfg, bool(args.connect))
-        if not args.speedup > 0:
-            raise LinkConfigError("--speedup must be > 0")
+        if app.speedup_problem(args.speedup):
+            raise LinkConfigError(app.speedup_problem(args.speedup))
         signing = app.open_signing(cfg)
-    except (ConfigError, LinkConfigError, view_hooks.ViewAddressError) as err:
+        if args.out:
+            outdir.prepare(args.out)            # the log history's folder, before anything is sent
+    except (ConfigError, LinkConfigError, view_hooks.ViewAddressError, outdir.OutDirError) as err:
         print(f"amm serve: {err}", file=sys.stderr)
         return 2
     cfg = app.fit_arm_rate(cfg, endpoint)

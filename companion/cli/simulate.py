@@ -10,6 +10,7 @@ from pathlib import Path
 
 from companion.settings.config import TRAJECTORY_NAMES, load_config
 from companion.settings.core_config import control_config
+from companion.runtime.outdir import OutDirError, prepare
 from companion.runtime.plots import save_error_plot, save_path_plot
 from companion.runtime.progress import Progress
 from companion.core.simulate import SimResult, simulate, summarize
@@ -55,6 +56,11 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--settle must be >= 0 s, got {settle}")
     traj = make_trajectory(cfg.trajectory, args.trajectory)
     name = args.trajectory or cfg.trajectory.name
+    try:
+        out = prepare(args.out)                 # before the integration: fail in a line, not after it
+    except OutDirError as err:
+        print(f"amm simulate: {err}", file=sys.stderr)
+        return 2
 
     progress = Progress(f"simulate {name}", duration)
     res = simulate(control_config(cfg), cfg.simulation, traj, duration, on_progress=progress.update)
@@ -64,8 +70,6 @@ def main(argv: list[str] | None = None) -> int:
     figures = summarize(res, settle, cfg.simulation.lyapunov_tol, cfg.gains.L)
     figures.update(trajectory=name, config=cfg.source)
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     write_csv(out / "simulation.csv", res)
     save_path_plot(out / "fig6_path.png", res.t, res.h_d, res.h, res.q, cfg.arm.geometry,
                    title=f"{name}: end-effector path, vehicle and arm (Fig. 6)")

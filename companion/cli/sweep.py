@@ -70,8 +70,12 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as err:
         print(f"amm sweep: {err}", file=sys.stderr)
         return 2
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    from companion.runtime.outdir import OutDirError, prepare
+    try:
+        out = prepare(args.out)
+    except OutDirError as err:
+        print(f"amm sweep: {err}", file=sys.stderr)
+        return 2
     return sweep(spec, todo_all, out, args, workers)
 
 

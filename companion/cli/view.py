@@ -41,6 +41,9 @@ def main(argv: list[str] | None = None) -> int:
         args = parser().parse_args(sys.argv[1:] if argv is None else argv)
     except SystemExit as exc:
         return int(exc.code or 0)
+    if not 0 <= args.port <= 65535:
+        print(f"amm view: --port {args.port}: not a TCP port (0..65535; 0 = any free port)", file=sys.stderr)
+        return 2
     from companion.view import replay
     from companion.view.server import ViewAddressError, ViewServer, check_host
     try:
@@ -48,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
         cfg = load_config(f"missions/{name}" if "/" not in name and not Path(name).exists() else name)
         check_host(args.host, args.view_allow_remote)
         data = replay.load(args.source, cfg)
-    except (ConfigError, ViewAddressError, FileNotFoundError) as err:
+    except (ConfigError, ViewAddressError, FileNotFoundError, replay.ReplayError) as err:
         print(f"amm view: {err}", file=sys.stderr)
         return 2
     if not data["frames"]:

@@ -28,6 +28,21 @@ from companion.mavlink.signing import SigningKeyError, SigningSession
 from companion.core.trajectories import make_trajectory
 
 
+#: The fastest ``--speedup`` a socket flight accepts. At 100x a 50 Hz cycle has 0.2 ms of wall time,
+#: about what one cycle's own work takes here: measured on the 2-core machine (short mission, --sim),
+#: 20x flew clean, 50x overloaded (missed deadlines, a telemetry failsafe), 100x lost the autopilot,
+#: 1e6 ran no cycle at all. Below the bound, what a machine cannot carry is reported as overload.
+MAX_SPEEDUP = 100.0
+
+
+def speedup_problem(speedup: float) -> str:
+    """Why ``--speedup`` cannot be used ("" when it can)."""
+    if not (math.isfinite(speedup) and 0.0 < speedup <= MAX_SPEEDUP):
+        return (f"--speedup {speedup:g}: must be above 0 and at most {MAX_SPEEDUP:g} (at {MAX_SPEEDUP:g}x a "
+                f"50 Hz cycle has 0.2 ms of wall time, about what a cycle costs; lower it)")
+    return ""
+
+
 def make_clock(speedup: float):
     return MonotonicClock() if speedup == 1.0 else ScaledClock(speedup)
 

@@ -52,5 +52,12 @@ def read_toml(path: str | Path) -> dict:
         raise ConfigError(str(path), "", "no such file") from None
     except PermissionError:
         raise ConfigError(str(path), "", "not readable (permission denied)") from None
+    except IsADirectoryError:
+        raise ConfigError(str(path), "", "is a directory, not a TOML file") from None
+    except UnicodeDecodeError as err:
+        raise ConfigError(str(path), "", f"not UTF-8 text (byte 0x{err.object[err.start]:02x} at offset "
+                                         f"{err.start}): TOML files are UTF-8") from None
+    except OSError as err:
+        raise ConfigError(str(path), "", f"cannot be read: {err.strerror or err}") from None
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(str(path), "", f"not valid TOML: {err}") from None

@@ -147,8 +147,47 @@ def _float(x: str) -> float:
 MATCH_S = 0.003
 
 
+class ReplayError(ValueError):
+    """A run's files cannot be replayed; the text names the file and the line."""
+
+
+#: The columns a replay reads from cycles.csv.
+NUMBERS = ("t_s", "hd_x", "hd_y", "hd_z", "h_x", "h_y", "h_z", "e_x", "e_y", "e_z", "u_l", "u_m", "u_n",
+           "omega", "dq1", "dq2", "dq3", "q1", "q2", "q3", "period_ms")
+
+
+def read_cycles(path: Path) -> list:
+    """The rows of a cycles.csv, checked. A torn last row (a crash or SIGKILL cuts the file
+    within its last record, docs/safety.md) is left out; anything else that is not a
+    cycle log is a :class:`ReplayError` naming the file and the line."""
+    try:
+        with path.open(newline="", encoding="utf-8") as fh:
+            rows = list(csv.DictReader(fh))
+    except UnicodeDecodeError as err:
+        raise ReplayError(f"{path}: not a cycles.csv: not UTF-8 text (byte 0x{err.object[err.start]:02x} "
+                          f"at offset {err.start})") from None
+    except (OSError, csv.Error) as err:
+        raise ReplayError(f"{path}: cannot be read: {err}") from None
+    missing = [k for k in (*NUMBERS, "phase", "saturated", "reason") if rows and k not in rows[0]]
+    if missing or not rows:
+        raise ReplayError(f"{path}: not a cycles.csv: " + (f"no column {missing[0]}" if missing else "no rows"))
+    good = []
+    for n, r in enumerate(rows):
+        try:
+            if None in r or any(v is None for v in r.values()):
+                raise ValueError("the row has a different number of fields than the header")
+            for k in NUMBERS:
+                _float(r[k])
+        except (ValueError, TypeError) as err:
+            if n == len(rows) - 1:
+                break                       # the torn last record of a cut file
+            raise ReplayError(f"{path}: line {n + 2}: {err}") from None
+        good.append(r)
+    return good
+
+
 def from_run_dir(run: Path, cfg) -> dict:
-    rows = list(csv.DictReader((run / "cycles.csv").open(newline="")))
+    rows = read_cycles(run / "cycles.csv")
     tlog = run / "flight.tlog"
     tl = Timeline(tlog) if tlog.exists() else None
     t_start = 0.0
@@ -282,7 +321,8 @@ def finish(frames_: list, hb, cfg, source: str) -> dict:
 
 
 def load(path: str | Path, cfg) -> dict:
-    """The replay of a run directory (cycles.csv [+ flight.tlog]) or of a bare .tlog."""
+    """The replay of a run directory (cycles.csv [+ flight.tlog]) or of a bare .tlog
+    (:class:`ReplayError` for files that are not what they should be)."""
     p = Path(path)
     if p.is_dir():
         if not (p / "cycles.csv").exists():
