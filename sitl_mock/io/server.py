@@ -30,7 +30,7 @@ import time
 from sitl_mock.config import MockConfig, load_config
 from sitl_mock.io.clocks import LockstepClock, RealClock
 from sitl_mock.io.codec import MockVehicle
-from sitl_mock.io.endpoints import Endpoint, EndpointError, open_endpoint
+from sitl_mock.io.endpoints import CLIENT_TIMEOUT_S, Endpoint, EndpointError, open_endpoint
 from sitl_mock.io.faults import LinkFaults
 
 __all__ = ["EndpointError", "RealClock", "LockstepClock", "Endpoint", "open_endpoint", "MockServer"]
@@ -41,11 +41,13 @@ class MockServer:
 
     def __init__(self, endpoints: list[str] | tuple[str, ...] = ("udpin:127.0.0.1:0",),
                  cfg: MockConfig | None = None, *, speedup: float = 1.0, lockstep: bool = False,
-                 io_period_s: float = 0.002, signing_key: bytes | None = None) -> None:
+                 io_period_s: float = 0.002, signing_key: bytes | None = None,
+                 client_timeout_s: float = CLIENT_TIMEOUT_S) -> None:
         self.cfg = cfg if cfg is not None else load_config()
         self.clock = LockstepClock() if lockstep else RealClock(speedup)
         self.lockstep = lockstep
         self.io_period_s = io_period_s
+        self.client_timeout_s = client_timeout_s     # udpin clients silent this long are forgotten
         self.vehicle = MockVehicle(self.cfg, now_s=0.0, unix_epoch_s=time.time(),
                                    signing_key=signing_key)
         self.endpoint_urls = list(endpoints)
@@ -67,7 +69,7 @@ class MockServer:
             raise RuntimeError("server already started")
         try:
             for i, url in enumerate(self.endpoint_urls):
-                self.endpoints.append(open_endpoint(url))
+                self.endpoints.append(open_endpoint(url, self.client_timeout_s))
                 self.vehicle.add_link(i)
         except BaseException:
             self._close_endpoints()
