@@ -34,7 +34,7 @@ from pathlib import Path
 from companion.runtime import app, outdir, servobus
 from companion.settings.config import load_config
 from companion.runtime.flightlog import CycleCsv, TlogWriter
-from companion.mavlink.link import Link, LinkConfigError, parse_url
+from companion.mavlink.link import Link, LinkConfigError, check_listen, parse_url
 from companion.runtime.notify import Notifier
 from companion.settings.params import ConfigError
 from companion.runtime.loop import FlightLoop
@@ -131,6 +131,8 @@ def main(argv: list[str] | None = None) -> int:
         duration = app.track_duration(cfg, core)
         app.check_fence(cfg, core, duration, cfg.mission.shift_to_start)
         endpoint = app.endpoint_of(cfg, bool(args.connect)) if not args.sim else None
+        if endpoint is not None:
+            check_listen(endpoint)              # a udpin/tcpin port another program holds: refused now
         signing = app.open_signing(cfg)
         mock = None
         if args.lockstep:
@@ -187,15 +189,23 @@ def fly(cfg, core, endpoint, args, duration: float, signing=None, bus=None) -> i
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     clock = app.make_clock(args.speedup)
+    raw = Link(endpoint, clock, source_component=cfg.link.source_component,
+               reconnect_interval_s=cfg.link.reconnect_interval_s, signing=signing,
+               peer_switch_s=cfg.link.peer_switch_s)
+    try:
+        raw.open()                  # a listening port in use is refused here, before anything is sent
+    except LinkConfigError as err:
+        raw.close()
+        print(f"amm fly: {err}", file=sys.stderr)
+        return 2
     try:
         view = view_hooks.open_view(cfg, app.stderr_note)     # the live view, on its own thread
     except (OSError, view_hooks.ViewAddressError) as err:
+        raw.close()
         print(f"amm fly: --view: {err}", file=sys.stderr)
         return 2
-    tlog = TlogWriter(out / "flight.tlog")
+    tlog = raw.tlog = TlogWriter(out / "flight.tlog")
     csv = CycleCsv(out / "cycles.csv")
-    raw = Link(endpoint, clock, source_component=cfg.link.source_component,
-               reconnect_interval_s=cfg.link.reconnect_interval_s, tlog=tlog, signing=signing)
     link = app.watch_conflicts(cfg, raw)
     runner = FlightLoop(cfg, core, link, clock, logs=view.sink(csv), on_note=app.stderr_note,
                         keeper=ParamKeeper(out / PARAM_STATE), bus=bus)
@@ -206,7 +216,6 @@ def fly(cfg, core, endpoint, args, duration: float, signing=None, bus=None) -> i
     sched = None
     notifier = Notifier()                   # a no-op unless started by systemd
     try:
-        link.open()
         sched = app.run(runner, clock, cfg.rate.control_hz, until, progress)
         if runner.stop_reason == "SIGTERM":
             # Stopped at once (zero velocity sent; the autopilot holds): exit
@@ -215,6 +224,7 @@ def fly(cfg, core, endpoint, args, duration: float, signing=None, bus=None) -> i
     except KeyboardInterrupt:
         app.stderr_note(clock.now(), "interrupted twice: stopping now")
     finally:
+        runner.flush_notes()
         notifier.close()
         app.restore_signals(old)
         runner.restore_params(app.wall_wait)   # every exit path: the operator's parameter values

@@ -26,7 +26,7 @@ from pathlib import Path
 from companion.runtime import app, outdir, servobus
 from companion.settings.config import load_config
 from companion.runtime.flightlog import CycleCsv, TlogWriter
-from companion.mavlink.link import Link, LinkConfigError
+from companion.mavlink.link import Link, LinkConfigError, check_listen
 from companion.flight.mission import SERVICE, Phase
 from companion.runtime.notify import Notifier
 from companion.settings.params import ConfigError
@@ -50,27 +50,56 @@ def parser() -> argparse.ArgumentParser:
 
 
 class Watchdog:
-    """WATCHDOG=1 after successful cycles, at most every ``interval_s`` of wall time."""
+    """systemd's READY=1 and WATCHDOG=1 only while the service can act (``FlightCore.ready``:
+    set up, the autopilot heard, idle or flying a hand-over), WATCHDOG=1 after completed
+    cycles at most every ``interval_s`` of wall time (a hung loop is restarted).
 
-    def __init__(self, notifier: Notifier, interval_s: float, speedup: float) -> None:
+    Readiness lost (the autopilot lost, rebooted, its telemetry stopped) stops the pets and
+    tells systemd (``STATUS=``) why; while the setup is redone the watchdog's timeout is
+    raised to ``recover_s`` (``WATCHDOG_USEC=``, which also restarts its timer), the
+    longest the service takes to be ready again or give up (exit 1). Ready again: READY=1
+    and the unit's own timeout back."""
+
+    def __init__(self, notifier: Notifier, interval_s: float, speedup: float, recover_s: float = 0.0) -> None:
         self.notifier = notifier
         self.interval = interval_s * speedup
         self.last = -1e18
         self.ready = False
+        self.readied = 0                     # times READY=1 was sent
+        self.unit_usec = os.environ.get("WATCHDOG_USEC", "") if notifier.enabled else ""
+        self.recover_usec = int((recover_s / speedup + 30.0) * 1e6)
 
     def __call__(self, runner, _sched) -> None:
         now = runner.clock.now()
-        if not self.ready and runner.phase in (Phase.IDLE, Phase.TRACK, Phase.HOLD):
-            self.ready = True
-            self.notifier.ready("connected, vehicle healthy, waiting for GUIDED/OFFBOARD")
+        ready = runner.flight.ready
+        if ready and not self.ready:
+            self.ready, self.last = True, -1e18
+            again = self.readied > 0
+            self.readied += 1
+            extra = [f"WATCHDOG_USEC={self.unit_usec}"] if again and self.unit_usec else []
+            self.notifier.notify("READY=1", "STATUS=connected, vehicle healthy, waiting for GUIDED/OFFBOARD",
+                                 *extra)
+            if again:
+                runner.note("ready again: the setup is redone, waiting for the pilot's hand-over")
             p, mode = runner.profile, runner.flight.vehicle.mode()
             if p is not None and mode is not None and p.is_control_mode(mode):
                 app.stderr_note(now, f"ready, but the vehicle is already in {p.control_mode_name}: not taking "
                                      f"over (the hand-over is a switch to {p.control_mode_name}); switch to "
                                      f"another mode and back to hand over")
-        if now - self.last >= self.interval:
+        elif not ready and self.ready:
+            self.ready = False
+            extra = [f"WATCHDOG_USEC={self.recover_usec}"] if self.unit_usec else []
+            self.notifier.notify(f"STATUS=not ready ({runner.phase.value}): the autopilot was lost, rebooted or "
+                                 f"its telemetry stopped; redoing the setup", *extra)
+        if ready and now - self.last >= self.interval:
             self.last = now
             self.notifier.watchdog()
+
+
+def exit_code(runner) -> int:
+    """0 when stopped by a signal; 1 when the service gave up (it could not get ready
+    again: systemd's Restart=on-failure starts it afresh)."""
+    return 1 if runner.finished and not runner.stop_reason else 0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -86,6 +115,7 @@ def main(argv: list[str] | None = None) -> int:
         core = app.make_core(cfg)
         app.track_duration(cfg, core)
         endpoint = app.endpoint_of(cfg, bool(args.connect))
+        check_listen(endpoint)                  # a udpin/tcpin port another program holds: refused now
         if app.speedup_problem(args.speedup):
             raise LinkConfigError(app.speedup_problem(args.speedup))
         signing = app.open_signing(cfg)
@@ -128,9 +158,19 @@ def state_dir(args) -> Path | None:
 
 def serve(cfg, core, endpoint, args, signing=None, bus=None) -> int:
     clock = app.make_clock(args.speedup)
+    raw = Link(endpoint, clock, source_component=cfg.link.source_component,
+               reconnect_interval_s=cfg.link.reconnect_interval_s, signing=signing,
+               peer_switch_s=cfg.link.peer_switch_s)
+    try:
+        raw.open()                  # a listening port in use is refused here, before anything is sent
+    except LinkConfigError as err:
+        raw.close()
+        print(f"amm serve: {err}", file=sys.stderr)
+        return 2
     try:
         view = view_hooks.open_view(cfg, app.stderr_note)     # the live view, on its own thread
     except (OSError, view_hooks.ViewAddressError) as err:
+        raw.close()
         print(f"amm serve: --view: {err}", file=sys.stderr)
         return 2
     notifier = Notifier()
@@ -140,21 +180,22 @@ def serve(cfg, core, endpoint, args, signing=None, bus=None) -> int:
         out = Path(args.out) / time.strftime("%Y%m%d-%H%M%S", time.gmtime())
         out.mkdir(parents=True, exist_ok=True)
         tlog, csv = TlogWriter(out / "flight.tlog"), CycleCsv(out / "cycles.csv")
-    link = app.watch_conflicts(cfg, Link(endpoint, clock, source_component=cfg.link.source_component,
-                                         reconnect_interval_s=cfg.link.reconnect_interval_s, tlog=tlog,
-                                         signing=signing))
+        raw.tlog = tlog
+    link = app.watch_conflicts(cfg, raw)
     runner = FlightLoop(cfg, core, link, clock, table=SERVICE, logs=view.sink(csv), on_note=app.stderr_note,
                         keeper=ParamKeeper(state_dir(args) / PARAM_STATE if state_dir(args) else None), bus=bus)
     app.report_conflicts_to(runner)
     interval = notifier.watchdog_interval_s() or 1.0
     old = app.install_signals(runner, ("SIGTERM", "SIGINT"))
     try:
-        link.open()
-        app.run(runner, clock, cfg.rate.control_hz, float("inf"), view.hook(Watchdog(notifier, interval, args.speedup)))
-        notifier.stopping(f"stopping: {runner.stop_reason}")
+        fs = cfg.failsafe
+        watchdog = Watchdog(notifier, interval, args.speedup, 2 * fs.healthy_timeout_s + fs.heartbeat_timeout_s)
+        app.run(runner, clock, cfg.rate.control_hz, float("inf"), view.hook(watchdog))
+        notifier.stopping(f"stopping: {runner.stop_reason or 'gave up: not ready again'}")
     except KeyboardInterrupt:
         notifier.stopping("stopping now")
     finally:
+        runner.flush_notes()
         app.restore_signals(old)
         runner.restore_params(app.wall_wait)
         link.close()
@@ -165,5 +206,7 @@ def serve(cfg, core, endpoint, args, signing=None, bus=None) -> int:
         view.close()
     app.stderr_note(clock.now(), f"rejected input: {app.rejections(runner)}; "
                                  f"conflicts: {len(app.conflicts(runner))}")
-    app.stderr_note(clock.now(), f"stopped ({runner.stop_reason})")
-    return 0
+    code = exit_code(runner)
+    app.stderr_note(clock.now(), f"stopped ({runner.stop_reason})" if not code else
+                    "stopped: gave up, not ready again (exit 1: systemd restarts the service)")
+    return code

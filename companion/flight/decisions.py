@@ -84,6 +84,7 @@ class Ctx:
     setup: object                    # companion.flight.preflight.Setup
     link_error: str
     q_target: tuple = ()             # the joint target the law's rates are integrated into
+    link_url: str = ""               # where the link goes (for the words of a wait), "" if unknown
 
     def in_phase(self, now: float) -> float:
         return now - self.phase_t0

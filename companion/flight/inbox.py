@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from companion.flight import ident, servo
 from companion.flight.intents import Address, LinkChange, LinkEvent, Overload, Received, StopRequest
+from companion.flight.preflight import Setup
 from companion.flight.profile import profile_for
 from companion.flight.records import (Attitude, CommandAck, CommandKind, HomePosition, LocalPosition,
                                       ServoOutputs, StatusText, TruePose)
@@ -39,8 +40,10 @@ class InboxMixin:
             self.supervisor.s.stop_reason = item.signal
 
     def _received(self, record, src, now: float) -> None:
-        had_identity = self.vehicle.identity is not None
+        had_identity, jumps = self.vehicle.identity is not None, self.vehicle.time_jumps
         if not self.vehicle.update(record, src):
+            if self.vehicle.time_jumps != jumps:
+                self.note(now, self.vehicle.last_time_jump)
             return
         if not had_identity and self.vehicle.identity is not None:
             self._bind(now)
@@ -97,3 +100,12 @@ class InboxMixin:
             self.tally.servo_mismatch_reports += 1
             if self.tally.servo_mismatch_reports == 1:
                 self.note(now, text)
+
+    def _forget_setup(self) -> None:
+        """The service lost its autopilot or the autopilot restarted: what we had set up
+        and read from it (streams, parameters, the estimate) is no longer true."""
+        self.setup = Setup()
+        self.tally.timeout_param = self.setup.timeout_param
+        self.vehicle.params.clear()
+        self.estimator.reset()
+        self.servos.force_resend()

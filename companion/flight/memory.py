@@ -59,6 +59,13 @@ class TrackMemory:
 @dataclass
 class IdleMemory:
     seen_other_mode: bool = False
+    no_state_since: float | None = None   # the service: since when the autopilot's telemetry is missing
+
+
+@dataclass
+class ConnectMemory:
+    """What waiting for the autopilot has said: a line at the start, then one every period."""
+    reported_t: float | None = None
 
 
 @dataclass
@@ -70,7 +77,7 @@ class StopMemory:
     zero_sent: bool = False
 
 
-_MEMORY = {Phase.ARM: ArmMemory, Phase.TAKEOFF: TakeoffMemory, Phase.GOTO_START: GotoMemory,
+_MEMORY = {Phase.CONNECT: ConnectMemory, Phase.ARM: ArmMemory, Phase.TAKEOFF: TakeoffMemory, Phase.GOTO_START: GotoMemory,
            Phase.TRACK: TrackMemory, Phase.IDLE: IdleMemory, Phase.FAILSAFE: StopMemory,
            Phase.DONE: StopMemory}
 

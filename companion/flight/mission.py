@@ -16,7 +16,9 @@ Two tables share the phases:
   configured action), before that straight to ``done``.
 * :data:`SERVICE` - ``amm serve``: connect, wait_healthy, idle (waiting for
   the pilot to hand over control by switching to GUIDED/OFFBOARD), track,
-  hold; control taken back (``MODE_LOST``) returns to ``idle`` at once.
+  hold; control taken back (``MODE_LOST``) returns to ``idle`` at once. An
+  autopilot lost, rebooted or whose telemetry stopped while idle sends the
+  service back to ``connect``: the setup is redone; giving up there ends it.
 
 Events carry a :class:`Reason`: a :class:`FailsafeKind` the decisions use,
 and free text for people (the log, the flight report). What differs
@@ -59,6 +61,7 @@ class Event(enum.Enum):
     MODE_GAINED = "mode_gained"    # service: pilot switched to GUIDED/OFFBOARD
     MODE_LOST = "mode_lost"        # service: pilot switched away
     STOP = "stop"                  # service: SIGTERM
+    RESET = "reset"                # service: the autopilot's telemetry stopped: redo the setup
 
 
 P, E = Phase, Event
@@ -103,6 +106,14 @@ MISSION = Table({
 SERVICE = Table({
     (P.CONNECT, E.HEARTBEAT): P.WAIT_HEALTHY,
     (P.WAIT_HEALTHY, E.HEALTHY): P.IDLE,
+    # Ready (idle) until the autopilot is lost, reboots or its telemetry stops: then the
+    # setup (streams, parameters) is redone from connect, as at start; a service that
+    # cannot get ready again gives up (exit 1: systemd restarts it).
+    (P.IDLE, E.FAILSAFE): P.CONNECT,
+    (P.IDLE, E.RESET): P.CONNECT,
+    (P.WAIT_HEALTHY, E.FAILSAFE): P.CONNECT,
+    (P.WAIT_HEALTHY, E.GIVE_UP): P.DONE,
+    (P.CONNECT, E.GIVE_UP): P.DONE,
     (P.IDLE, E.MODE_GAINED): P.TRACK,
     (P.TRACK, E.TRACK_DONE): P.HOLD,
     (P.TRACK, E.MODE_LOST): P.IDLE,

@@ -20,7 +20,8 @@ import math
 from companion.core.control import reference
 from companion.flight import preflight, servo
 from companion.flight.decisions import Ctx, Forget, Output, TrackSample, Want
-from companion.flight.memory import ArmMemory, GotoMemory, IdleMemory, StopMemory, TakeoffMemory, TrackMemory
+from companion.flight.memory import (ArmMemory, ConnectMemory, GotoMemory, IdleMemory, StopMemory, TakeoffMemory,
+                                     TrackMemory)
 from companion.flight.mission import COMMANDING, Event, FailsafeKind, Phase
 from companion.flight.records import AckResult, CommandKind, Hold, Setpoint
 
@@ -34,16 +35,35 @@ def zero(reason: str, hold: Hold) -> Setpoint:
 
 # --- behaviours -----------------------------------------------------------------
 
-def connect(c: Ctx, m, now: float, est) -> Output:
-    if c.vehicle.identity is not None:
+def connect(c: Ctx, m: ConnectMemory, now: float, est) -> Output:
+    """Wait for the autopilot's heartbeat, saying what we wait for and why it has not come:
+    a line at the start, then one every ``link.wait_report_s``. ``amm fly`` gives up after
+    ``failsafe.healthy_timeout_s``; the service waits for its first autopilot (systemd's
+    start timeout bounds that) and gives up on one it had and lost after as long."""
+    v, fs = c.vehicle, c.cfg.failsafe
+    known = v.identity is not None
+    if known and not c.hb_lost and v.heartbeat_age(now) <= fs.heartbeat_fresh_s:
         return Output(None, Event.GIVE_UP if c.profile is None else Event.HEARTBEAT)
-    if c.timed_out(now, c.cfg.failsafe.healthy_timeout_s):
+    on = f" on {c.link_url}" if c.link_url else ""
+    what = ("the autopilot to come back" if known else "an autopilot heartbeat") + on
+    why = c.link_error or ("nothing from it" if known else f"{v.ignored} messages, none from an autopilot"
+                           if v.ignored else "nothing received")
+    if (known or not c.service) and c.timed_out(now, fs.healthy_timeout_s):
+        who = "the autopilot" if known else "an autopilot"
         return Output(None, Event.GIVE_UP,
-                      notes=(f"no autopilot heartbeat ({c.link_error or 'nothing received'})",))
+                      notes=(f"giving up: no heartbeat from {who}{on} in {c.in_phase(now):.0f} s ({why})",))
+    if m.reported_t is None or now - m.reported_t >= c.cfg.link.wait_report_s:
+        first, m.reported_t = m.reported_t is None, now
+        text = f"waiting for {what}: {why}" if first else \
+            f"still waiting for {what} ({c.in_phase(now):.0f} s): {why}"
+        return Output(None, notes=(text,))
     return Output(None)
 
 
 def wait_healthy(c: Ctx, m, now: float, est) -> Output:
+    if c.vehicle.link_age(now) > c.cfg.failsafe.reboot_gap_s and \
+            not c.timed_out(now, c.cfg.failsafe.healthy_timeout_s):
+        return Output(None)     # the autopilot is silent (rebooting?): requests now would be lost
     bad = preflight.unreachable_joints(c)
     if bad:                                  # detected PX4 (profile auto): the arm could not move
         return Output(None, Event.GIVE_UP, notes=(bad,))
@@ -291,6 +311,14 @@ def idle(c: Ctx, m: IdleMemory, now: float, est) -> Output:
     in_control = c.profile is not None and mode is not None and c.profile.is_control_mode(mode)
     keep = zero(f"idle: keeping {c.profile.control_mode_name} available", Hold.IDLE) \
         if c.profile is not None and c.profile.prestream_s and not c.hb_lost else None
+    if est.state is None:       # a rebooted or restarted autopilot forgot our streams: set up again
+        m.no_state_since = now if m.no_state_since is None else m.no_state_since
+        if now - m.no_state_since > c.cfg.failsafe.telemetry_timeout_s:
+            return Output(keep, Event.RESET,
+                          notes=(f"the autopilot's telemetry stopped ({est.reason}): not ready; "
+                                 f"redoing the setup",))
+    else:
+        m.no_state_since = None
     if not in_control:
         m.seen_other_mode = True
         return Output(keep)

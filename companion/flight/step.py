@@ -57,6 +57,10 @@ from companion.flight.truth import Truth, end_effector_error
 from companion.flight.vehicle import VehicleView
 
 
+#: The service's phases in which it can act (``FlightCore.ready``).
+READY_PHASES = (Phase.IDLE, Phase.TRACK, Phase.HOLD, Phase.FAILSAFE)
+
+
 @dataclass(frozen=True)
 class Core:
     """The pure kinematic core as the flight step uses it (injected, so tests can stub it)."""
@@ -86,7 +90,8 @@ class FlightCore(InboxMixin, OutboxMixin):
         self.table = SERVICE if service else MISSION
         self.shift_trajectory = cfg.mission.shift_to_start if shift_trajectory is None else shift_trajectory
         self.vehicle = VehicleView(cfg.link.target_system, cfg.link.source_component,
-                                   reboot_gap_s=fs.reboot_gap_s, reboot_min_alt_m=fs.reboot_min_alt_m)
+                                   reboot_gap_s=fs.reboot_gap_s, reboot_min_alt_m=fs.reboot_min_alt_m,
+                                   time_jump_s=fs.time_jump_s)
         self.estimator = Estimator(fs.telemetry_timeout_s)
         self.servos = servo.ServoScheduler(cfg.servos)
         self.commands = CommandTracker(fs.command_retry_s, max_attempts=fs.command_attempts,
@@ -109,6 +114,7 @@ class FlightCore(InboxMixin, OutboxMixin):
         self.t_start = t0
         self.last_heartbeat_sent = -math.inf
         self.link_error = ""
+        self.link_url = ""                      # where the link goes, for the words of a wait (the shell's)
         self._out: list = []
         self._notes: list = []
         self._transitions: list = []
@@ -118,6 +124,12 @@ class FlightCore(InboxMixin, OutboxMixin):
     @property
     def finished(self) -> bool:
         return self.phase is Phase.DONE
+
+    @property
+    def ready(self) -> bool:
+        """The service can act: set up, the autopilot heard, waiting for or flying a hand-over
+        (systemd's WATCHDOG=1 is sent only then)."""
+        return self.service and not self.hb_lost and self.phase in READY_PHASES
 
     @property
     def hb_lost(self) -> bool:
@@ -188,7 +200,7 @@ class FlightCore(InboxMixin, OutboxMixin):
     def _ctx(self) -> Ctx:
         return Ctx(self.cfg, self.vehicle, self.profile, self.commands, self.core, self.trajectory,
                    self.q_arm, self.service, self.hb_lost, self.phase_t0, self.timing.last_period_s,
-                   self.setup, self.link_error, self.q_target)
+                   self.setup, self.link_error, self.q_target, self.link_url)
 
     # --- 2-3: phases -------------------------------------------------------------------
 
@@ -219,6 +231,8 @@ class FlightCore(InboxMixin, OutboxMixin):
                 self.memory.was_commanding = old in COMMANDING or old is Phase.FAILSAFE
         if new is Phase.TRACK:
             self._enter_track(now)
+        elif new is Phase.CONNECT:
+            self._forget_setup()
 
     def _enter_track(self, now: float) -> None:
         self.memory.t0 = now

@@ -57,7 +57,7 @@ class Supervisor:
                                                       f"autopilot heartbeat lost ({age:.1f} s)")))
         elif s.hb_lost and v.heartbeat_age(now) < fs.heartbeat_fresh_s:
             s.hb_lost = False
-            notes.append("autopilot heartbeat back; not resuming the trajectory")
+            notes.append("autopilot heartbeat back" + ("" if self.service else "; not resuming the trajectory"))
         if v.reboots != s.reboots_seen:
             s.reboots_seen = v.reboots
             self.estimator.reset()              # a new boot: a new local frame

@@ -23,13 +23,45 @@ class Identity:
     family: Family
 
 
+class BootClock:
+    """The autopilot's boot clock as its samples show it, to refuse one that jumps forward.
+
+    ``offset`` is the smallest (arrival - time_boot_ms) seen: the least delayed
+    sample. It may creep up by ``drift`` s/s (clock rates differ). A real sample
+    is never earlier than that (it cannot arrive before it was made); one more
+    than ``max_jump_s`` ahead of it is a clock that jumped forward, which none
+    does: a forged or corrupt sample (issue 20: time_boot_ms = 4e9, once, taken
+    for control and then for a reboot). A reboot (the clock going back) starts over.
+    """
+
+    def __init__(self, max_jump_s: float = 5.0, drift: float = 1e-3) -> None:
+        self.max_jump_s, self.drift = max_jump_s, drift
+        self.offset: float | None = None
+        self._t = 0.0
+
+    def ahead_s(self, arrival_s: float, time_boot_ms: int) -> float:
+        """How far beyond ``max_jump_s`` this sample is ahead (> 0: refuse it); else learns it."""
+        off = arrival_s - time_boot_ms / 1000.0
+        if self.offset is not None:
+            base = self.offset + self.drift * max(0.0, arrival_s - self._t)
+            if off < base - self.max_jump_s:
+                return base - off
+            off = min(base, off)
+        self.offset, self._t = off, arrival_s
+        return 0.0
+
+    def restart(self) -> None:
+        self.offset = None
+
+
 class VehicleView:
     """``reboot_gap_s``: heartbeat silence (1 Hz: at least one missed) before a
     reset counts; ``reboot_min_alt_m``: last height above which a landing and
-    disarm in that gap is impossible (``failsafe.reboot_*``)."""
+    disarm in that gap is impossible (``failsafe.reboot_*``); ``time_jump_s``:
+    a sample this far ahead of the boot clock is refused (:class:`BootClock`)."""
 
     def __init__(self, want_sysid: int = 0, own_component: int = 191, *,
-                 reboot_gap_s: float = 1.5, reboot_min_alt_m: float = 1.0) -> None:
+                 reboot_gap_s: float = 1.5, reboot_min_alt_m: float = 1.0, time_jump_s: float = 5.0) -> None:
         self.want_sysid = want_sysid
         self.own_component = own_component
         self.reboot_gap_s = reboot_gap_s
@@ -52,6 +84,9 @@ class VehicleView:
         self.reboots = 0                         # time_boot_ms went back by > 1 s
         self.last_reboot = ""
         self.alt_m: float | None = None          # last LOCAL_POSITION_NED height (ENU z)
+        self.clock = BootClock(time_jump_s)      # where its time_boot_ms should be now
+        self.time_jumps = 0                      # samples refused for a forward jump
+        self.last_time_jump = ""
 
     def is_autopilot(self, hb: Heartbeat) -> bool:
         return hb.sender is Sender.AUTOPILOT and self.want_sysid in (0, hb.sysid)
@@ -75,9 +110,16 @@ class VehicleView:
         if not self.from_autopilot(src[0]):
             self.ignored += 1
             return False
+        boot_ms = getattr(record, "time_boot_ms", None)
+        if boot_ms is not None:
+            ahead = self.clock.ahead_s(record.t_s, boot_ms)
+            if ahead > 0.0:         # no clock jumps forward: forged or corrupt; not even liveness
+                self.time_jumps += 1
+                self.last_time_jump = (f"{type(record).__name__} time_boot_ms {boot_ms} is {ahead:.1f} s ahead "
+                                       f"of the autopilot's clock: refused (forged or corrupt)")
+                return False
         if src[1] == self.identity.compid:
             self._heard(getattr(record, "t_s", None))
-        boot_ms = getattr(record, "time_boot_ms", None)
         if boot_ms is not None:
             self._boot_time(type(record).__name__, boot_ms)
         if isinstance(record, CommandAck) and not self._ack_for_us(record):
@@ -121,6 +163,7 @@ class VehicleView:
             self.reboots += 1
             self.last_reboot = f"{kind} time_boot_ms went back from {last} to {boot_ms}"
             self.boot_ms = {kind: boot_ms}
+            self.clock.restart()
         elif last is None or boot_ms > last:
             self.boot_ms[kind] = boot_ms
 
@@ -138,6 +181,7 @@ class VehicleView:
             self.last_reboot = (f"heartbeat back after {gap:.1f} s silence, disarmed; "
                                 f"was armed at {self.alt_m:.1f} m")
             self.boot_ms = {}
+            self.clock.restart()
 
     def link_age(self, now: float) -> float:
         """Time since anything (heartbeat or telemetry) came from the autopilot.

@@ -1,10 +1,14 @@
 """The MAVLink link: pymavlink connections, non-blocking I/O, counted bytes.
 
-pymavlink's ``mavutil.mavlink_connection`` opens the connection from the
-strings users know from MAVProxy (``udpin:0.0.0.0:14550``, ``udpout:``,
-``udp:``, ``tcp:127.0.0.1:5760``, ``tcpin:``, ``/dev/ttyUSB0,57600``) and
-owns the socket or serial port. We do the reading, writing and parsing
-ourselves on top of it because the loop needs what mavutil hides:
+The connection strings are those users know from MAVProxy
+(``udpin:0.0.0.0:14550``, ``udpout:``, ``udp:``, ``tcp:127.0.0.1:5760``,
+``tcpin:``, ``/dev/ttyUSB0,57600``). pymavlink's ``mavutil`` opens serial
+ports and ``tcpin``; UDP and ``tcp`` sockets are our own
+(:mod:`companion.mavlink.sockets`: a connected ``udpout`` hears only its
+peer, ``udpin`` binds exclusively and is locked to the autopilot's address,
+:mod:`companion.mavlink.peer`; ``tcp`` connects without blocking). We do
+the reading, writing and parsing ourselves because the loop needs what
+mavutil hides:
 
 * reads never block and return everything waiting (``drain``), parsed in
   chunks with ``parse_buffer``;
@@ -39,10 +43,16 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from companion.mavlink import sockets
+from companion.mavlink.sockets import BIND_ERRORS, check_listen  # noqa: F401 (re-exported)
+from companion.mavlink.endpoint import Endpoint, LinkClosedError, LinkConfigError, parse_url  # noqa: F401
 from companion.mavlink.lean import mavutil as _mavutil
+from companion.mavlink.peer import PeerLock
 
 
 CHUNK = 4096
+TCP_FIRST_WAIT_S = 0.05  # open() waits this long (wall) for a tcp connection before leaving it pending
+
 LINGER_S = 0.5          # at close: wait this long (wall) for the peer to take our last bytes
 
 
@@ -111,50 +121,64 @@ def deliver(link, linger_s: float) -> None:
         decode(link, data, link.clock.now(), False)
 
 
-class LinkConfigError(ValueError):
-    """The connection string cannot be used."""
+def open_conn(link, ep: Endpoint):
+    """The connection of ``ep`` (not tcp: :class:`sockets.TcpClient`, polled by the link)."""
+    host, _sep, port = ep.address.rpartition(":")
+    if ep.kind in ("udpin", "udp"):
+        return sockets.UdpIn(host.strip("[]"), int(port))
+    if ep.kind == "udpout":
+        return sockets.UdpOut(host.strip("[]"), int(port))
+    mavutil = _mavutil()
+    kwargs = dict(source_system=link.mav.srcSystem, source_component=link.mav.srcComponent)
+    if ep.kind == "serial":
+        return mavutil.mavlink_connection(ep.address, baud=ep.baud, **kwargs)
+    return mavutil.mavlink_connection(ep.url, **kwargs)
 
 
-class LinkClosedError(RuntimeError):
-    """The link was closed by us and then used."""
+def read_chunk(link) -> tuple[bytes, object]:
+    """The next datagram or chunk waiting (b"" when none) and, on udpin, who sent it."""
+    kind, conn = link.endpoint.kind, link.conn
+    if kind in ("udpin", "udp"):
+        return conn.recvfrom()
+    if kind == "udpout":
+        refused = conn.refused
+        data = conn.recv()
+        if conn.refused != refused:
+            link.last_error = (f"{link.endpoint.url}: nothing listens on that port "
+                               f"(ICMP port unreachable)")
+        elif data and link.last_error:
+            link.last_error = ""
+        return data, None
+    if kind == "tcpin":
+        data = conn.recv(CHUNK)       # non-blocking, "" when nothing waits
+        return (data.encode() if isinstance(data, str) else bytes(data)), None
+    if kind == "tcp":
+        try:
+            data = conn.port.recv(CHUNK)
+        except BlockingIOError:
+            return b"", None
+        if not data:
+            raise ConnectionResetError(errno.ECONNRESET, "EOF from peer")
+        return data, None
+    return bytes(conn.port.read(CHUNK)), None  # serial, timeout=0
 
 
-@dataclass(frozen=True)
-class Endpoint:
-    kind: str                    # udpin, udpout, udp, tcp, tcpin, serial
-    address: str                 # host:port or device path
-    baud: int | None             # serial only
-
-    @property
-    def url(self) -> str:
-        return self.address if self.kind == "serial" else f"{self.kind}:{self.address}"
-
-    @property
-    def reconnects(self) -> bool:
-        return self.kind in ("tcp", "serial")
-
-
-def parse_url(url: str, default_baud: int = 57600) -> Endpoint:
-    """Split a pymavlink connection string; raise LinkConfigError if unusable."""
-    url = url.strip()
-    for kind in ("udpin", "udpout", "udp", "tcpin", "tcp"):
-        if url.startswith(kind + ":"):
-            address = url[len(kind) + 1:]
-            host, sep, port = address.rpartition(":")
-            if not sep or not host or not port.isdigit() or not 0 <= int(port) <= 65535:
-                raise LinkConfigError(f"{url!r}: expected {kind}:HOST:PORT")
-            return Endpoint(kind, address, None)
-    if ":" in url.split(",")[0]:
-        raise LinkConfigError(f"{url!r}: unknown connection type "
-                              "(udpin:, udpout:, udp:, tcp:, tcpin: or a serial device)")
-    device, sep, baud = url.partition(",")
-    if not device:
-        raise LinkConfigError(f"{url!r}: empty device")
-    if sep:
-        if not baud.isdigit() or int(baud) <= 0:
-            raise LinkConfigError(f"{url!r}: baud must be a positive integer")
-        return Endpoint("serial", device, int(baud))
-    return Endpoint("serial", device, default_baud)
+def write(link, buf: bytes) -> int:
+    """Write one frame on ``link``'s connection; the bytes written."""
+    kind, conn = link.endpoint.kind, link.conn
+    if kind in ("udpin", "udp"):        # the locked autopilot, or every client heard lately
+        sent = 0
+        for addr in link.peer.destinations(conn):
+            sent = conn.send_to(buf, addr)
+        return sent
+    if kind == "udpout":
+        return conn.send(buf)
+    if kind == "tcp":
+        return conn.port.send(buf)
+    if kind == "tcpin":
+        conn.write(buf)
+        return len(buf)
+    return conn.port.write(buf) or 0
 
 
 @dataclass
@@ -168,6 +192,7 @@ class LinkStats:
     send_failures: int = 0
     opens: int = 0
     drops: int = 0
+    other_address: int = 0        # udpin: datagrams from an address other than the locked autopilot's
 
 
 class Link:
@@ -179,7 +204,7 @@ class Link:
 
     def __init__(self, endpoint: Endpoint, clock, *, source_system: int = 1,
                  source_component: int = 191, reconnect_interval_s: float = 1.0,
-                 tlog=None, signing=None) -> None:
+                 tlog=None, signing=None, peer_switch_s: float = 3.5) -> None:
         self.endpoint = endpoint
         self.clock = clock
         self.reconnect_interval_s = reconnect_interval_s
@@ -192,6 +217,10 @@ class Link:
             signing.attach(self.mav)
         self.conn = None
         self.last_error = ""
+        self.notices: list[str] = []
+        self.peer = PeerLock(peer_switch_s)   # udpin: the autopilot's address (companion/mavlink/peer.py)
+        self._pending = None                  # tcp: a connection on its way (sockets.TcpClient)
+        self._failed = ""                     # tcp: why the last attempt failed
         self._closed = False
         self._last_open_try = -1e18
 
@@ -202,27 +231,59 @@ class Link:
         return self.conn is not None
 
     def open(self) -> bool:
-        """Try to open now (one attempt); False and ``last_error`` if it failed."""
+        """Try to open now (one attempt); False and ``last_error`` if it failed (or, on tcp, is
+        still connecting: :meth:`poll_reconnect` finishes it). A listening port that is taken
+        or cannot be bound is the user's error: LinkConfigError (on the first open only)."""
+        return self._open(strict=True)
+
+    def _open(self, strict: bool) -> bool:
         if self._closed:
             raise LinkClosedError("link closed")
         self._last_open_try = self.clock.now()
         ep = self.endpoint
         try:
-            mavutil = _mavutil()
-            kwargs = dict(source_system=self.mav.srcSystem, source_component=self.mav.srcComponent)
-            if ep.kind == "serial":
-                conn = mavutil.mavlink_connection(ep.address, baud=ep.baud, **kwargs)
-            elif ep.kind == "tcp":
-                conn = mavutil.mavlink_connection(ep.url, retries=0, **kwargs)
-            else:
-                conn = mavutil.mavlink_connection(ep.url, **kwargs)
-        except (OSError, ValueError, Exception) as err:  # serial.SerialException is an OSError subclass
+            if ep.kind == "tcp":
+                return self._start_tcp(TCP_FIRST_WAIT_S if strict else 0.0)
+            conn = open_conn(self, ep)
+        except OSError as err:
+            if strict and ep.kind in ("udpin", "udp", "tcpin") and err.errno in BIND_ERRORS:
+                raise LinkConfigError(f"{ep.url}: cannot listen there: {BIND_ERRORS[err.errno]}") from None
             self.last_error = f"cannot open {ep.url}: {err}"
             return False
+        except (ValueError, Exception) as err:  # serial.SerialException is an OSError subclass
+            self.last_error = f"cannot open {ep.url}: {err}"
+            return False
+        self._opened(conn)
+        return True
+
+    def _opened(self, conn) -> None:
         self.conn = conn
         self.stats.opens += 1
         self.last_error = ""
-        return True
+
+    def _start_tcp(self, wait_s: float) -> bool:
+        """Start connecting without blocking (the first open waits ``wait_s``: loopback is up at once)."""
+        host, _sep, port = self.endpoint.address.rpartition(":")
+        self._pending = sockets.TcpClient(host.strip("[]"), int(port))
+        return self._poll_tcp(wait_s)
+
+    def _poll_tcp(self, wait_s: float = 0.0) -> bool:
+        pending = self._pending
+        state = pending.poll(wait_s)
+        if state is None:
+            self.last_error = self._failed or f"connecting to {self.endpoint.url}: no answer yet"
+            return False
+        self._pending = None
+        if state:
+            self._failed = ""
+            self._opened(pending)
+            return True
+        pending.close()
+        # kept while the next attempts wait for an answer: what went wrong the last time
+        self.last_error = self._failed = (f"cannot open {self.endpoint.url}: {pending.error}; retrying every "
+                                          f"{self.reconnect_interval_s:g} s")
+        self._last_open_try = self.clock.now()
+        return False
 
     def _drop(self, why: str) -> None:
         self.last_error = why
@@ -235,15 +296,21 @@ class Link:
         self._last_open_try = self.clock.now()   # wait an interval before reopening
 
     def poll_reconnect(self) -> None:
-        """Reopen a dropped link, at most once per ``reconnect_interval_s`` (clock time)."""
-        if self.conn is None and not self._closed and \
+        """Reopen a dropped link, at most once per ``reconnect_interval_s`` (clock time);
+        a tcp connection on its way is checked without waiting."""
+        if self._pending is not None:
+            self._poll_tcp()
+        elif self.conn is None and not self._closed and \
                 self.clock.now() - self._last_open_try >= self.reconnect_interval_s:
-            self.open()
+            self._open(strict=False)
 
     def close(self, linger_s: float = LINGER_S) -> None:
         """Close, delivering what was written first (:func:`deliver`)."""
         if self.signing is not None and not self._closed:
             self.signing.close()
+        if self._pending is not None:
+            self._pending.close()
+            self._pending = None
         if self.conn is not None:
             try:
                 deliver(self, linger_s)
@@ -262,21 +329,6 @@ class Link:
 
     # --- receive ------------------------------------------------------------
 
-    def _read_chunk(self) -> bytes:
-        kind, conn = self.endpoint.kind, self.conn
-        if kind in ("udpin", "udpout", "udp", "tcpin"):
-            data = conn.recv(CHUNK)       # non-blocking, "" when nothing waits
-            return data.encode() if isinstance(data, str) else bytes(data)
-        if kind == "tcp":
-            try:
-                data = conn.port.recv(CHUNK)
-            except BlockingIOError:
-                return b""
-            if not data:
-                raise ConnectionResetError(errno.ECONNRESET, "EOF from peer")
-            return data
-        return bytes(conn.port.read(CHUNK))  # serial, timeout=0
-
     def drain(self, max_bytes: int = 1 << 16) -> list:
         """Every complete message waiting now, as (msg, clock time) pairs."""
         self.poll_reconnect()
@@ -285,9 +337,10 @@ class Link:
             self.signing.tick(self.clock.unix_time(now), now)
         out = []
         got = 0
+        datagram = self.endpoint.kind in ("udpin", "udpout", "udp")
         while self.conn is not None and got < max_bytes:
             try:
-                data = self._read_chunk()
+                data, addr = read_chunk(self)
             except (OSError, Exception) as err:
                 if self.endpoint.reconnects:
                     self._drop(f"{self.endpoint.url} broke: {err}")
@@ -295,31 +348,23 @@ class Link:
             if not data:
                 break
             got += len(data)
-            out += decode(self, data, self.clock.now(), self.endpoint.kind in ("udpin", "udpout", "udp"))
+            if addr is not None:
+                out += self.peer.take(self, data, addr, self.clock.now(), decode)
+            else:
+                out += decode(self, data, self.clock.now(), datagram)
+        return out
+
+    def lock_peer(self, target: tuple[int, int]) -> None:
+        """udpin: from now on only the address ``target``'s heartbeat came from is heard
+        (:class:`companion.mavlink.peer.PeerLock`); a no-op on other links."""
+        self.peer.lock(self, target, self.clock.now())
+
+    def take_notices(self) -> list[str]:
+        """What the link has to say (the peer lock and its switches), once each."""
+        out, self.notices = self.notices, []
         return out
 
     # --- send ---------------------------------------------------------------
-
-    def _write(self, buf: bytes) -> int:
-        kind, conn = self.endpoint.kind, self.conn
-        if kind == "udpin":
-            sent = 0
-            for addr in list(conn.clients):
-                sent = conn.port.sendto(buf, addr)
-            return sent
-        if kind in ("udpout", "udp"):
-            if getattr(conn, "udp_server", False):  # udp: binds like udpin
-                sent = 0
-                for addr in list(conn.clients):
-                    sent = conn.port.sendto(buf, addr)
-                return sent
-            return conn.port.sendto(buf, conn.destination_addr)
-        if kind == "tcp":
-            return conn.port.send(buf)
-        if kind == "tcpin":
-            conn.write(buf)
-            return len(buf)
-        return conn.port.write(buf) or 0
 
     def send(self, msg) -> bool:
         """Pack and write one message; True if it went onto the wire whole."""
@@ -331,7 +376,7 @@ class Link:
             self.stats.send_failures += 1
             return False
         try:
-            n = self._write(buf)
+            n = write(self, buf)
         except (OSError, Exception) as err:
             self.stats.send_failures += 1
             if self.endpoint.reconnects:

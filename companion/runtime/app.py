@@ -140,8 +140,10 @@ def rejections(runner) -> dict:
     return {"bad_frames": st.bad_frames,                       # CRC, garbage, truncated
             "unsigned": getattr(st, "unsigned_rejected", 0),   # signing: unsigned, wrong key, replay
             "other_source": runner.flight.vehicle.ignored,     # not from the autopilot we fly
+            "other_address": getattr(st, "other_address", 0),  # udpin: not from the autopilot's address
             "non_finite": runner.flight.estimator.rejected,    # NaN/inf position or attitude
-            "frozen": runner.flight.estimator.frozen}          # repeated or reordered samples
+            "frozen": runner.flight.estimator.frozen,          # repeated or reordered samples
+            "time_jump": runner.flight.vehicle.time_jumps}     # time_boot_ms ahead of any clock: forged
 
 
 def measured_sizes() -> budget.WireSizes:

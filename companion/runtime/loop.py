@@ -27,6 +27,7 @@ from companion.flight.step import Core, FlightCore  # noqa: F401  (Core: re-expo
 from companion.mavlink import codec
 from companion.mavlink.probe import UnsignedProbe
 from companion.runtime import servobus
+from companion.runtime.notes import NoteThrottle
 from companion.runtime.rate import percentile
 
 
@@ -45,7 +46,8 @@ class FlightLoop:
         self.flight = FlightCore(cfg, core, service=table.service, t0=clock.now(),
                                  shift_trajectory=shift_trajectory)
         self.sinks = [] if logs is None else list(logs) if isinstance(logs, (list, tuple)) else [logs]
-        self.on_note = on_note
+        self.on_note = None if on_note is None else NoteThrottle(on_note)   # a repeat: once, then counted
+        self.flight.link_url = getattr(getattr(link, "endpoint", None), "url", "")
         self.encoder: codec.Encoder | None = None
         self.last_output = None
         self.track_bytes: list = []           # t0, bytes0, t1, bytes1 of tracking
@@ -100,6 +102,11 @@ class FlightLoop:
         """From the overload guard: an episode started (``text``: its note) or ended."""
         self._overload = Overload(active, text)
 
+    def flush_notes(self) -> None:
+        """At the end of a run: the counts of repeated notes still held back."""
+        if self.on_note is not None:
+            self.on_note.flush()
+
     def note(self, text: str) -> None:
         """A note from the shell's side (a conflict on the link): logged like the step's."""
         t = self.clock.now()
@@ -136,6 +143,8 @@ class FlightLoop:
         if self.on_note is not None:
             for t, text in result.notes:
                 self.on_note(t, text)
+        for text in getattr(self.link, "take_notices", list)():  # the link's (the udpin lock, a switch)
+            self.note(text)
         for sink in self.sinks:
             sink.write(result.log)
         self.last_output = result.output
@@ -159,6 +168,9 @@ class FlightLoop:
             self.link.set_source_system(intent.source_system)
             if intent.target is not None:
                 self.encoder = codec.Encoder(*intent.target, self.cfg.profile.setpoint_frame)
+                lock = getattr(self.link, "lock_peer", None)    # udpin: hear the autopilot's address only
+                if lock is not None:
+                    lock(intent.target)
             return
         if type(intent) is OurHeartbeat:
             self.link.send(codec.heartbeat_message())
@@ -197,46 +209,51 @@ class FlightLoop:
     # --- report ---------------------------------------------------------------------------
 
     def summary(self) -> dict:
-        f, st = self.flight, self.link.stats
-        tally = f.tally
-        now = self.clock.now()
-        elapsed = max(now - f.t_start, 1e-9)
-        periods = f.timing.periods
-        return {
-            "rms_error_m": tally.errors_m.rms,
-            "max_error_m": tally.errors_m.max,
-            "saturated_fraction": tally.saturated_scored / len(tally.errors_m) if len(tally.errors_m) else None,
-            # lockstep only: from the simulator's physical vehicle and servos (cli/lockstep.py)
-            "physical_rms_error_m": self.physical_errors_m.rms,
-            "true_rms_error_m": tally.true_errors_m.rms,
-            "true_max_error_m": tally.true_errors_m.max,
-            "final_error_m": tally.final_error_m if math.isfinite(tally.final_error_m) else None,
-            "phases": tally.phases,
-            "landed": f.phase is Phase.DONE and (tally.landed_at is not None or f.landed(now)),
-            "completed": tally.tracked_to_end and "land" in tally.phases and not tally.failsafes,
-            "failsafes": [{"time": round(x.time_s - f.t_start, 3), "reason": x.reason,
-                           "phase": x.phase} for x in tally.failsafes],
-            "period_p50_ms": percentile(periods, 50) * 1e3 if periods else None,
-            "period_p99_ms": percentile(periods, 99) * 1e3 if periods else None,
-            "bytes_per_s_sent": st.bytes_sent / elapsed,
-            "bytes_per_s_tracking": tracking_rate(self.track_bytes),
-            "bytes_sent": st.bytes_sent,
-            "msgs_sent": st.msgs_sent,
-            "setpoints_sent": tally.setpoints_sent,
-            "servo_commands": tally.servo_commands,
-            "servo_refused": tally.servo_refused,
-            "link_bad_frames": st.bad_frames,
-            "link_msgs_received": st.msgs_received,
-            "telemetry_rejected": f.estimator.rejected,
-            "autopilot_reboots": f.vehicle.reboots,
-            "timeout_param": {k: tally.timeout_param[k] for k in ("name", "found", "set")
-                              if k in tally.timeout_param},
-            "autopilot_params": self.keeper.report() if self.keeper is not None else {},
-            "identified_lag": ident.summary(identified(self.flight, self.on_note, now)),
-            "unsigned_answered": self.probe.answered if self.probe is not None else None,
-            "elapsed_s": elapsed,
-            "t_start_s": f.t_start,     # the times above are after it (time_boot_ms: on the clock)
-        }
+        return flight_summary(self)
+
+
+def flight_summary(loop) -> dict:
+    """The flight's report (``amm fly --json``'s keys, before the shell adds its own)."""
+    f, st = loop.flight, loop.link.stats
+    tally = f.tally
+    now = loop.clock.now()
+    elapsed = max(now - f.t_start, 1e-9)
+    periods = f.timing.periods
+    return {
+        "rms_error_m": tally.errors_m.rms,
+        "max_error_m": tally.errors_m.max,
+        "saturated_fraction": tally.saturated_scored / len(tally.errors_m) if len(tally.errors_m) else None,
+        # lockstep only: from the simulator's physical vehicle and servos (cli/lockstep.py)
+        "physical_rms_error_m": loop.physical_errors_m.rms,
+        "true_rms_error_m": tally.true_errors_m.rms,
+        "true_max_error_m": tally.true_errors_m.max,
+        "final_error_m": tally.final_error_m if math.isfinite(tally.final_error_m) else None,
+        "phases": tally.phases,
+        "landed": f.phase is Phase.DONE and (tally.landed_at is not None or f.landed(now)),
+        "completed": tally.tracked_to_end and "land" in tally.phases and not tally.failsafes,
+        "failsafes": [{"time": round(x.time_s - f.t_start, 3), "reason": x.reason,
+                       "phase": x.phase} for x in tally.failsafes],
+        "period_p50_ms": percentile(periods, 50) * 1e3 if periods else None,
+        "period_p99_ms": percentile(periods, 99) * 1e3 if periods else None,
+        "bytes_per_s_sent": st.bytes_sent / elapsed,
+        "bytes_per_s_tracking": tracking_rate(loop.track_bytes),
+        "bytes_sent": st.bytes_sent,
+        "msgs_sent": st.msgs_sent,
+        "setpoints_sent": tally.setpoints_sent,
+        "servo_commands": tally.servo_commands,
+        "servo_refused": tally.servo_refused,
+        "link_bad_frames": st.bad_frames,
+        "link_msgs_received": st.msgs_received,
+        "telemetry_rejected": f.estimator.rejected,
+        "autopilot_reboots": f.vehicle.reboots,
+        "timeout_param": {k: tally.timeout_param[k] for k in ("name", "found", "set")
+                          if k in tally.timeout_param},
+        "autopilot_params": loop.keeper.report() if loop.keeper is not None else {},
+        "identified_lag": ident.summary(identified(loop.flight, loop.on_note, now)),
+        "unsigned_answered": loop.probe.answered if loop.probe is not None else None,
+        "elapsed_s": elapsed,
+        "t_start_s": f.t_start,     # the times above are after it (time_boot_ms: on the clock)
+    }
 
 
 def identified(flight, on_note, now: float):

@@ -32,6 +32,13 @@ class LinkConfig:
                                 doc="our HEARTBEAT rate (sent only while the loop is healthy)")
     reconnect_interval_s: float = param(1.0, unit="s", gt=0.0, max=60.0,
                                         doc="minimum time between reopen attempts (tcp, serial)")
+    wait_report_s: float = param(10.0, unit="s", min=5.0, max=600.0,
+                                 doc="waiting for the autopilot: a line at the start saying on what link and "
+                                     "why nothing came (link error, nothing received), then one every this long")
+    peer_switch_s: float = param(3.5, unit="s", gt=0.0, max=60.0,
+                                 doc="udpin: the link hears only the address of the autopilot's first "
+                                     "heartbeat; another address is taken after this long without a datagram "
+                                     "from it, for a heartbeat of the same system and component (logged)")
     budget_warn_fraction: float = param(0.5, gt=0.0, max=1.0,
                                         doc="warn when the planned byte rate exceeds this share of the serial link")
     budget_refuse_fraction: float = param(0.8, gt=0.0, max=1.0,
@@ -117,6 +124,10 @@ class FailsafeConfig:
                                     "counts as a reboot")
     reboot_min_alt_m: float = param(1.0, unit="m", min=0.0, max=100.0,
                                     doc="... when the last height was above this (no landing in the gap)")
+    time_jump_s: float = param(5.0, unit="s", gt=0.0, max=3600.0,
+                               doc="a sample whose time_boot_ms is this far ahead of the autopilot's clock "
+                                   "(its least delayed samples) is refused: no clock jumps forward "
+                                   "(forged or corrupt); neither control input nor a reboot")
     phase_timeout_s: float = param(60.0, unit="s", gt=0.0,
                                    doc="take-off, go-to-start and landing must finish within this")
     zero_velocity_cycles: int = param(5, min=1, max=100,

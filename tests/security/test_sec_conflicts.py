@@ -18,7 +18,7 @@ from companion.flight.records import AckResult, CommandAck, CommandKind, Family,
 from companion.mavlink.conflicts import ConflictMonitor
 from companion.settings.config import load_config
 from companion.flight.vehicle import VehicleView
-from tests.support.sechelpers import fly_inprocess, setpoint_msg, signed_mock, udp_peer  # noqa: F401
+from tests.support.sechelpers import fly_inprocess, from_the_mock, setpoint_msg, signed_mock, udp_peer  # noqa: F401
 
 pytestmark = pytest.mark.timeout(60)
 AP = (1, 1)
@@ -39,7 +39,8 @@ def test_second_companion_streaming_setpoints_is_reported(signed_mock, udp_peer)
             return
         if not other:
             other["to_ap"] = udp_peer(srv.port, 1, 192)                        # its commands
-            other["router"] = udp_peer(r.link.conn.port.getsockname()[1], 1, 192)  # its heartbeat, routed
+            other["router"] = udp_peer(r.link.conn.port.getsockname()[1], 1, 192,   # its heartbeat, routed
+                                       via=from_the_mock(srv))                  # (from the autopilot's address)
             track_setpoints["t0"] = r.clock.now()
             track_setpoints["n0"] = r.tally.setpoints_sent
         track_setpoints["t1"], track_setpoints["n"] = r.clock.now(), r.tally.setpoints_sent

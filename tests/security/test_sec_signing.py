@@ -24,7 +24,7 @@ from pymavlink.dialects.v20 import ardupilotmega as M
 from companion.runtime import app
 from companion.settings.config import load_config
 from companion.mavlink.signing import SigningSession, TimestampStore, unix_to_ticks
-from tests.support.sechelpers import (KEY, WRONG_KEY, fly_inprocess, setpoint_msg,  # noqa: F401
+from tests.support.sechelpers import (KEY, WRONG_KEY, fly_inprocess, from_the_mock, setpoint_msg,  # noqa: F401
                                        signed_mock, signing_ticks, udp_peer, wait_for, write_key)
 
 pytestmark = pytest.mark.timeout(60)
@@ -188,7 +188,8 @@ def test_signed_flight_with_amm_fly_sim(tmp_path):
 
 def test_companion_ignores_unsigned_telemetry_claiming_to_be_the_autopilot(signed_mock, udp_peer, tmp_path):
     """Spoofed unsigned HEARTBEAT (LOITER: 'the pilot took over') and LOCAL_POSITION_NED
-    (20 m away) from the autopilot's ids, aimed at our own UDP port mid-track."""
+    (20 m away) from the autopilot's ids, aimed at our own UDP port mid-track from the
+    autopilot's own address (from anywhere else the connected socket drops them unread)."""
     write_key(tmp_path / "key")
     cfg = load_config("missions/short.toml", {"signing": {"enabled": True, "key_file": str(tmp_path / "key")}})
     srv = signed_mock("ardupilot", speedup=10.0)
@@ -198,7 +199,7 @@ def test_companion_ignores_unsigned_telemetry_claiming_to_be_the_autopilot(signe
         if r.phase.value != "track":
             return
         if spoofed["peer"] is None:
-            spoofed["peer"] = udp_peer(r.link.conn.port.getsockname()[1], *AP)
+            spoofed["peer"] = udp_peer(r.link.conn.port.getsockname()[1], *AP, via=from_the_mock(srv))
         peer = spoofed["peer"]
         peer.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA,
                                               M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_SAFETY_ARMED,

@@ -60,10 +60,14 @@ class UdpPeer:
     """
 
     def __init__(self, port: int, sysid: int = 255, compid: int = 190, key: bytes | None = None,
-                 timestamp: int | None = None, link_id: int = 0) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
-        self.sock.setblocking(False)
+                 timestamp: int | None = None, link_id: int = 0, via: socket.socket | None = None) -> None:
+        # ``via``: send from that socket (another program's, e.g. the mock's: a forger who
+        # sends from the autopilot's own address, or a router that forwards other systems)
+        self.own = via is None
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM) if via is None else via
+        if via is None:
+            self.sock.bind(("127.0.0.1", 0))
+            self.sock.setblocking(False)
         self.dest = ("127.0.0.1", port)
         self.mav = M.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self.mav.robust_parsing = True
@@ -104,7 +108,14 @@ class UdpPeer:
         return self.send(M.MAVLink_command_long_message(target[0], target[1], command, 0, *p))
 
     def close(self) -> None:
-        self.sock.close()
+        if self.own:
+            self.sock.close()
+
+
+def from_the_mock(srv):
+    """The mock's own udpin socket: frames sent through it come from the autopilot's address
+    (a connected udpout and the udpin lock drop anything from any other address)."""
+    return srv.endpoints[0].conn.port
 
 
 @pytest.fixture
