@@ -16,6 +16,7 @@ import base64
 import hashlib
 import ipaddress
 import re
+import socket
 from collections import deque
 import sys
 import threading
@@ -26,6 +27,11 @@ from importlib import resources
 
 from companion.view.feed import Slot, StatusBoard, StatusView, ViewSink, dumps, frame_dict, scene_dict
 
+#: Every connection's read timeout (wall s): an idle or half-sent request is dropped after it
+#: (one held a thread for ever; 1100 of them used up 1024 descriptors).
+REQUEST_TIMEOUT_S = 5.0
+#: Connections at once; more are closed when accepted (threads and descriptors stay bounded).
+MAX_CONNECTIONS = 32
 TYPES = {".html": "text/html; charset=utf-8", ".js": "text/javascript; charset=utf-8",
          ".css": "text/css; charset=utf-8", ".png": "image/png", ".txt": "text/plain; charset=utf-8"}
 MAX_PAGES = 8                    # concurrent event streams; more are refused (503)
@@ -77,9 +83,37 @@ def content_policy(page: bytes) -> str:
             "img-src 'self' data:; connect-src 'self'; object-src 'none'; base-uri 'none'")
 
 
+def host_of(header: str) -> str:
+    """The host part of a Host header (``name``, ``name:port``, ``[v6]:port``), lower case."""
+    h = header.strip().lower()
+    if h.startswith("["):
+        return h[1:h.find("]")] if "]" in h else ""
+    return h.rsplit(":", 1)[0] if h.count(":") == 1 else h
+
+
+def host_allowed(header: str | None, configured: str) -> bool:
+    """A request's Host may name this machine's loopback (``localhost``, 127/8, ::1) or the
+    configured host; a wildcard bind (0.0.0.0, ::) also allows any IP address. A page of
+    another site rebound to 127.0.0.1 sends that site's name: refused (DNS rebinding)."""
+    if not header:
+        return False
+    host = host_of(header)
+    if host in ("localhost", configured.lower()) or host.endswith(".localhost"):
+        return True
+    try:
+        ip = ipaddress.ip_address(host)
+    except ValueError:
+        return False
+    return ip.is_loopback or configured in ("0.0.0.0", "::")
+
+
 class Handler(BaseHTTPRequestHandler):
     server_version = "amm-view"
     protocol_version = "HTTP/1.1"
+
+    def setup(self) -> None:
+        self.timeout = self.server.request_timeout_s    # reading a request: never for ever
+        super().setup()
 
     def log_message(self, *args) -> None:      # no per-request lines on the flight's stderr
         pass
@@ -107,6 +141,11 @@ class Handler(BaseHTTPRequestHandler):
     def do_GET(self) -> None:
         path = self.path.split("?", 1)[0]
         srv = self.server
+        if not host_allowed(self.headers.get("Host"), srv.allowed_host):
+            self.close_connection = True
+            self._send(400 if not self.headers.get("Host") else 403,
+                       b"Host not allowed: use this machine's loopback address or the configured host\n")
+            return
         files = srv.files
         if path in ("/", "/index.html"):
             self._send(200, files["index.html"], TYPES[".html"])
@@ -178,8 +217,18 @@ class Handler(BaseHTTPRequestHandler):
 class ViewServer(ThreadingHTTPServer):
     daemon_threads = True
     allow_reuse_address = True
+    request_queue_size = 64      # a burst is accepted (and what is over the cap closed), not left in SYN retries
 
-    def __init__(self, address, scene: dict, live: Live | None = None, replay: bytes | None = None):
+    def __init__(self, address, scene: dict, live: Live | None = None, replay: bytes | None = None, *,
+                 request_timeout_s: float = REQUEST_TIMEOUT_S, max_connections: int = MAX_CONNECTIONS,
+                 allowed_host: str | None = None):
+        if ":" in address[0]:
+            self.address_family = socket.AF_INET6          # [::1]:PORT
+        self.request_timeout_s = request_timeout_s
+        self.allowed_host = address[0] if allowed_host is None else allowed_host
+        self.connections = threading.BoundedSemaphore(max_connections)
+        self.open_connections = self.most_connections = self.refused = 0
+        self._count = threading.Lock()
         super().__init__(address, Handler)
         self.scene, self.live, self.replay = scene, live, replay
         self.files = static_files()
@@ -192,6 +241,32 @@ class ViewServer(ThreadingHTTPServer):
     def url(self) -> str:
         host, port = self.server_address[:2]
         return f"http://{host if ':' not in host else '[' + host + ']'}:{port}/"
+
+    def process_request(self, request, client_address) -> None:
+        """A thread per connection, at most ``max_connections`` at once: one more is closed at once."""
+        if not self.connections.acquire(blocking=False):
+            self.refused += 1
+            self.shutdown_request(request)
+            return
+        with self._count:
+            self.open_connections += 1
+            self.most_connections = max(self.most_connections, self.open_connections)
+        try:
+            super().process_request(request, client_address)
+        except BaseException:
+            self._release()
+            raise
+
+    def process_request_thread(self, request, client_address) -> None:
+        try:
+            super().process_request_thread(request, client_address)
+        finally:
+            self._release()
+
+    def _release(self) -> None:
+        with self._count:
+            self.open_connections -= 1
+        self.connections.release()
 
     def handle_error(self, request, client_address) -> None:
         """A page that went away mid-request is normal; anything else gets one line."""
