@@ -26,6 +26,7 @@ from pathlib import Path
 from companion.runtime import app, outdir, servobus
 from companion.settings.config import load_config
 from companion.runtime.flightlog import CycleCsv, TlogWriter
+from companion.runtime.history import IdleDecimation, LogRotation, RunHistory
 from companion.mavlink.link import Link, LinkConfigError, check_listen
 from companion.flight.mission import SERVICE, Phase
 from companion.runtime.notify import Notifier
@@ -174,15 +175,22 @@ def serve(cfg, core, endpoint, args, signing=None, bus=None) -> int:
         print(f"amm serve: --view: {err}", file=sys.stderr)
         return 2
     notifier = Notifier()
-    tlog = csv = None
+    tlog = csv = history = None
     if args.out:
-        # One folder per run: a restart by systemd must not overwrite the last flight's logs.
-        out = Path(args.out) / time.strftime("%Y%m%d-%H%M%S", time.gmtime())
-        out.mkdir(parents=True, exist_ok=True)
+        # One folder per run (a restart by systemd must not overwrite the last flight's logs),
+        # a bounded history of them ([logs]; companion/runtime/history.py).
+        lc = cfg.logs
+        history = RunHistory(args.out, lc.keep_runs, lc.max_total_mb)
+        out = history.new_run()
+        if history.removed:
+            app.stderr_note(0.0, f"log history ({lc.keep_runs} runs, {lc.max_total_mb:g} MB): removed "
+                                 f"{len(history.removed)} old run folder(s), the oldest {history.removed[0]}")
+            history.removed.clear()
         tlog, csv = TlogWriter(out / "flight.tlog"), CycleCsv(out / "cycles.csv")
         raw.tlog = tlog
     link = app.watch_conflicts(cfg, raw)
-    runner = FlightLoop(cfg, core, link, clock, table=SERVICE, logs=view.sink(csv), on_note=app.stderr_note,
+    rows = IdleDecimation(csv, cfg.logs.idle_row_s) if csv is not None and cfg.logs.idle_row_s > 0 else csv
+    runner = FlightLoop(cfg, core, link, clock, table=SERVICE, logs=view.sink(rows), on_note=app.stderr_note,
                         keeper=ParamKeeper(state_dir(args) / PARAM_STATE if state_dir(args) else None), bus=bus)
     app.report_conflicts_to(runner)
     interval = notifier.watchdog_interval_s() or 1.0
@@ -190,7 +198,10 @@ def serve(cfg, core, endpoint, args, signing=None, bus=None) -> int:
     try:
         fs = cfg.failsafe
         watchdog = Watchdog(notifier, interval, args.speedup, 2 * fs.healthy_timeout_s + fs.heartbeat_timeout_s)
-        app.run(runner, clock, cfg.rate.control_hz, float("inf"), view.hook(watchdog))
+        hook = view.hook(watchdog)
+        if history is not None:
+            hook = LogRotation(history, tlog, csv, cfg.logs.max_run_mb, then=hook)
+        app.run(runner, clock, cfg.rate.control_hz, float("inf"), hook)
         notifier.stopping(f"stopping: {runner.stop_reason or 'gave up: not ready again'}")
     except KeyboardInterrupt:
         notifier.stopping("stopping now")

@@ -47,13 +47,28 @@ class _TimedFlush:
             self._fh.close()
             self._fh = None
 
+    @property
+    def size(self) -> int:
+        """Bytes written to the current file."""
+        return self._fh.tell() if self._fh is not None else 0
+
+    def reopen(self, path: str | Path) -> None:
+        """Go on in a new file (a new log folder): the old one is closed whole."""
+        self.close()
+        self.path = Path(path)
+        self._open()
+        self._last_flush = None
+
 
 class TlogWriter(_TimedFlush):
     def __init__(self, path: str | Path, flush_interval_s: float = 1.0) -> None:
         super().__init__(flush_interval_s)
         self.path = Path(path)
-        self._fh = self.path.open("wb")
+        self._open()
         self.frames = 0
+
+    def _open(self) -> None:
+        self._fh = self.path.open("wb")
 
     def write(self, unix_time_s: float, frame: bytes) -> None:
         if self._fh is None:
@@ -76,10 +91,13 @@ class CycleCsv(_TimedFlush):
     def __init__(self, path: str | Path, flush_interval_s: float = 1.0) -> None:
         super().__init__(flush_interval_s)
         self.path = Path(path)
+        self._open()
+        self.rows = 0
+
+    def _open(self) -> None:
         self._fh = self.path.open("w", newline="")
         self._w = csv.writer(self._fh)
         self._w.writerow(CSV_FIELDS)
-        self.rows = 0
 
     def write(self, log) -> None:
         """A sink of the flight step's :class:`companion.flight.intents.CycleLog`."""

@@ -16,7 +16,7 @@ from pathlib import Path
 
 
 from companion.settings.sections import (SigningConfig, ConflictConfig, FailsafeConfig, GeofenceConfig, LinkConfig,
-                                     MissionConfig, ProfileConfig, RateConfig, ServoConfig, ViewConfig)
+                                     LogConfig, MissionConfig, ProfileConfig, RateConfig, ServoConfig, ViewConfig)
 from companion.core.kinematics import ArmGeometry
 from companion.settings.params import ConfigError, Invalid, build, param
 from companion.settings.tomlfile import read_toml, resolve
@@ -209,6 +209,7 @@ class Config:
     signing: SigningConfig = param(SigningConfig())
     conflicts: ConflictConfig = param(ConflictConfig())
     view: ViewConfig = param(ViewConfig())
+    logs: LogConfig = param(LogConfig())
     source: str = field(default="<defaults>", compare=False, metadata={"internal": True})
 
     def __post_init__(self) -> None:

@@ -320,3 +320,18 @@ class ViewConfig:
                             doc="frames per second sent to each page (newest only; older ones dropped)")
     stale_s: float = param(1.0, unit="s", gt=0.0, max=30.0,
                            doc="the page shows 'stale' when no frame arrived for this long")
+
+
+@dataclass(frozen=True)
+class LogConfig:
+    """``amm serve --out DIR``: the run folders' history (companion/runtime/history.py)."""
+    keep_runs: int = param(20, min=1, max=100000,
+                           doc="run folders kept in --out (the oldest go first, never the current one)")
+    max_total_mb: float = param(1000.0, unit="MB", gt=0.0,
+                                doc="the run folders together at most this (the oldest go first)")
+    max_run_mb: float = param(100.0, unit="MB", gt=0.0,
+                              doc="a run folder whose flight.tlog and cycles.csv reach this while nothing flies "
+                                  "is closed and a new one started")
+    idle_row_s: float = param(1.0, unit="s", min=0.0, max=3600.0,
+                              doc="while nothing flies (connect, wait_healthy, idle) cycles.csv has one row per "
+                                  "this long (0: every cycle); every cycle otherwise")
