@@ -142,6 +142,8 @@ def main(argv: list[str] | None = None) -> int:
     except servobus.ServoBusError as err:
         print(f"amm serve: servos.bus = {cfg.servos.bus!r}: {err}", file=sys.stderr)
         return 2
+    from companion.runtime.memlock import lock_memory
+    app.stderr_note(0.0, lock_memory())         # the unit's LimitMEMLOCK=infinity: out of swap
     try:
         return serve(cfg, core, endpoint, args, signing, bus)
     finally:
