@@ -8,7 +8,11 @@ station switches the armed vehicle *to* GUIDED/OFFBOARD. It then flies the
 configured trajectory from wherever the end effector is (the trajectory is
 shifted to start there), holds at its end, and yields the moment the mode
 changes away (no further setpoint after that heartbeat). ``WATCHDOG=1`` is
-sent only after a completed cycle, so a hung loop is restarted by systemd.
+sent only after a completed cycle and only while the service is ready
+(:class:`Watchdog`), so a hung loop is restarted by systemd. An autopilot
+lost, rebooted or whose telemetry stopped sends the service back to its
+setup (streams, parameters); one that cannot get ready again exits 1.
+``--out DIR`` keeps a bounded history of run folders (``[logs]``).
 SIGTERM: ``STOPPING=1``, one zero-velocity setpoint if we were in control
 (the autopilot holds), the autopilot parameters we changed written back,
 clean exit. A vehicle already in GUIDED/OFFBOARD when the service becomes

@@ -144,8 +144,7 @@ def read_chunk(link) -> tuple[bytes, object]:
         refused = conn.refused
         data = conn.recv()
         if conn.refused != refused:
-            link.last_error = (f"{link.endpoint.url}: nothing listens on that port "
-                               f"(ICMP port unreachable)")
+            link.last_error = f"nothing listens on {link.endpoint.address} (ICMP port unreachable)"
         elif data and link.last_error:
             link.last_error = ""
         return data, None
