@@ -31,10 +31,10 @@ import math
 import sys
 from pathlib import Path
 
-from companion.runtime import app, servobus
+from companion.runtime import app, outdir, servobus
 from companion.settings.config import load_config
 from companion.runtime.flightlog import CycleCsv, TlogWriter
-from companion.mavlink.link import Link, LinkConfigError, parse_url
+from companion.mavlink.link import Link, LinkConfigError, check_listen, parse_url
 from companion.runtime.notify import Notifier
 from companion.settings.params import ConfigError
 from companion.runtime.loop import FlightLoop
@@ -77,14 +77,18 @@ def parse(argv):
         args = parser().parse_args(argv)
     except SystemExit as exc:
         return None, int(exc.code or 0)
-    if not (args.speedup > 0 and math.isfinite(args.speedup)):
-        print("amm fly: --speedup must be a positive number", file=sys.stderr)
+    if app.speedup_problem(args.speedup):
+        print(f"amm fly: {app.speedup_problem(args.speedup)}", file=sys.stderr)
         return None, 2
     if args.sim and args.connect:
         print("amm fly: --sim and --connect exclude each other", file=sys.stderr)
         return None, 2
     if args.lockstep and not args.sim:
         print("amm fly: --lockstep needs --sim (it flies the built-in mock)", file=sys.stderr)
+        return None, 2
+    if args.lockstep and args.view:
+        print("amm fly: --lockstep --view: a lockstep flight runs faster than real time, so there is nothing "
+              "to watch live; fly it, then replay it with amm view DIR", file=sys.stderr)
         return None, 2
     if args.lockstep and (args.speedup != 1.0 or args.signing_key or args.baud):
         print("amm fly: --lockstep runs as fast as it can, unsigned, without a serial link: "
@@ -127,13 +131,16 @@ def main(argv: list[str] | None = None) -> int:
         duration = app.track_duration(cfg, core)
         app.check_fence(cfg, core, duration, cfg.mission.shift_to_start)
         endpoint = app.endpoint_of(cfg, bool(args.connect)) if not args.sim else None
+        if endpoint is not None:
+            check_listen(endpoint)              # a udpin/tcpin port another program holds: refused now
         signing = app.open_signing(cfg)
         mock = None
         if args.lockstep:
             from companion.cli import sweep_flight
             mock = sweep_flight.mock_config(args.mock_sets, args.seed, cfg, source="--mock-set")
+        outdir.prepare(args.out)                # the logs' folder: usable, before anything is sent
         bus = servobus.make_bus(cfg)            # a direct servos.bus, or None
-    except (ConfigError, LinkConfigError, view_hooks.ViewAddressError) as err:
+    except (ConfigError, LinkConfigError, view_hooks.ViewAddressError, outdir.OutDirError) as err:
         print(f"amm fly: {err}", file=sys.stderr)
         return 2
     try:
@@ -182,15 +189,23 @@ def fly(cfg, core, endpoint, args, duration: float, signing=None, bus=None) -> i
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     clock = app.make_clock(args.speedup)
+    raw = Link(endpoint, clock, source_component=cfg.link.source_component,
+               reconnect_interval_s=cfg.link.reconnect_interval_s, signing=signing,
+               peer_switch_s=cfg.link.peer_switch_s)
+    try:
+        raw.open()                  # a listening port in use is refused here, before anything is sent
+    except LinkConfigError as err:
+        raw.close()
+        print(f"amm fly: {err}", file=sys.stderr)
+        return 2
     try:
         view = view_hooks.open_view(cfg, app.stderr_note)     # the live view, on its own thread
     except (OSError, view_hooks.ViewAddressError) as err:
+        raw.close()
         print(f"amm fly: --view: {err}", file=sys.stderr)
         return 2
-    tlog = TlogWriter(out / "flight.tlog")
+    tlog = raw.tlog = TlogWriter(out / "flight.tlog")
     csv = CycleCsv(out / "cycles.csv")
-    raw = Link(endpoint, clock, source_component=cfg.link.source_component,
-               reconnect_interval_s=cfg.link.reconnect_interval_s, tlog=tlog, signing=signing)
     link = app.watch_conflicts(cfg, raw)
     runner = FlightLoop(cfg, core, link, clock, logs=view.sink(csv), on_note=app.stderr_note,
                         keeper=ParamKeeper(out / PARAM_STATE), bus=bus)
@@ -201,7 +216,6 @@ def fly(cfg, core, endpoint, args, duration: float, signing=None, bus=None) -> i
     sched = None
     notifier = Notifier()                   # a no-op unless started by systemd
     try:
-        link.open()
         sched = app.run(runner, clock, cfg.rate.control_hz, until, progress)
         if runner.stop_reason == "SIGTERM":
             # Stopped at once (zero velocity sent; the autopilot holds): exit
@@ -210,6 +224,7 @@ def fly(cfg, core, endpoint, args, duration: float, signing=None, bus=None) -> i
     except KeyboardInterrupt:
         app.stderr_note(clock.now(), "interrupted twice: stopping now")
     finally:
+        runner.flush_notes()
         notifier.close()
         app.restore_signals(old)
         runner.restore_params(app.wall_wait)   # every exit path: the operator's parameter values
@@ -225,6 +240,9 @@ def fly_lockstep(cfg, mock, args, duration: float, bus=None) -> int:
     from companion.cli import sweep_flight
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if cfg.view.enabled:
+        app.stderr_note(0.0, f"{cfg.source}: view.enabled is ignored: a lockstep flight runs faster than "
+                             f"real time; replay it with amm view {out}")
     tlog = TlogWriter(out / "flight.tlog")
     csv = CycleCsv(out / "cycles.csv")
     try:
