@@ -137,3 +137,80 @@ def test_sigterm_mid_track_stops_the_vehicle_and_restores_parameters(copter, tmp
         assert w.param("GUID_TIMEOUT") == pytest.approx(3.0), "GUID_TIMEOUT not restored after SIGTERM"
     finally:
         w.close()
+
+
+#: Issue 20's goal: after its autopilot reboots, the service is ready again within this many
+#: seconds of the autopilot's own readiness to fly GUIDED: its position estimate back
+#: (LOCAL_POSITION_NED, which ArduCopter sends only with an EKF position; its SYS_STATUS pre-arm
+#: bit comes ~15 s earlier, for modes that need no position).
+READY_AGAIN_S = 10.0
+
+
+def _notified(notify, got, word: bytes, timeout_s: float) -> float:
+    import socket as _socket
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        try:
+            got.append((time.monotonic(), notify.recv(4096)))
+        except _socket.timeout:
+            continue
+        if word in got[-1][1]:
+            return got[-1][0]
+    raise AssertionError(f"no {word!r} within {timeout_s} s; last: {[g for _t, g in got][-6:]}")
+
+
+def _position_back_at(w: Watcher, timeout_s: float) -> float:
+    """When the watcher's link first carries LOCAL_POSITION_NED (asked for every 2 s)."""
+    end = time.monotonic() + timeout_s
+    asked = 0.0
+    while time.monotonic() < end:
+        if time.monotonic() - asked > 2.0:
+            w.stream_position(10.0)
+            asked = time.monotonic()
+        if w.conn.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=0.5) is not None:
+            return time.monotonic()
+    raise AssertionError(f"ArduCopter sent no position estimate within {timeout_s} s of its reboot")
+
+
+def test_serve_is_ready_again_after_arducopter_reboots(copter, tmp_path):
+    import socket as _socket
+    notify = _socket.socket(_socket.AF_UNIX, _socket.SOCK_DGRAM)
+    notify.bind(str(tmp_path / "notify.sock"))
+    notify.settimeout(0.2)
+    cmd = [sys.executable, "-m", "companion", "serve", "--config", "missions/short.toml", "--connect",
+           copter.url, "--out", str(tmp_path / "serve")]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                            stderr=open(tmp_path / "serve.log", "w"), start_new_session=True,
+                            env=dict(os.environ, NOTIFY_SOCKET=str(tmp_path / "notify.sock")))
+    got: list = []
+    w = None
+    try:
+        _notified(notify, got, b"READY=1", 180.0)            # SITL's EKF takes ~45 s from boot
+        w = _watch(copter)
+        ack = None
+        for _ in range(5):                                # PREFLIGHT_REBOOT_SHUTDOWN, until acked
+            w.conn.mav.command_long_send(*w.target, 246, 0, 1, 0, 0, 0, 0, 0, 0)
+            ack = w.conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=2.0)
+            if ack is not None and ack.command == 246:
+                break
+        assert ack is not None and ack.result == 0, f"reboot not accepted: {ack}"
+        t_reboot = time.monotonic()
+        w.close()
+        t_not = _notified(notify, got, b"STATUS=not ready", 60.0)
+        time.sleep(3.0)                                   # SITL re-executes itself: reconnect after
+        w = _watch(copter)
+        t_ap = _position_back_at(w, 180.0)
+        t_ready = _notified(notify, got, b"READY=1", 120.0)
+        between = [g for t, g in got if t_not <= t < t_ready]
+        assert not any(b"WATCHDOG=1" in g for g in between), between
+        assert proc.poll() is None, "the service exited"
+        print(f"figure: ArduCopter SITL reboot: serve not ready {t_not - t_reboot:.1f} s after the reboot "
+              f"command, its position estimate back {t_ap - t_reboot:.1f} s after, serve READY=1 again "
+              f"{t_ready - t_ap:+.1f} s from the autopilot's readiness")
+        assert t_ready - t_ap <= READY_AGAIN_S, (t_ready - t_ap, (tmp_path / "serve.log").read_text()[-1500:])
+        assert w.param("GUID_TIMEOUT") == pytest.approx(0.5)          # its setup, kept or redone
+    finally:
+        if w is not None:
+            w.close()
+        end_group(proc)
+        notify.close()
