@@ -8,7 +8,7 @@ import json
 import sys
 from pathlib import Path
 
-from companion.settings.config import TRAJECTORY_NAMES, load_config
+from companion.settings.config import BUILTIN_TRAJECTORIES, load_config
 from companion.settings.core_config import control_config
 from companion.runtime.plots import save_error_plot, save_path_plot
 from companion.runtime.progress import Progress
@@ -25,7 +25,8 @@ def parser() -> argparse.ArgumentParser:
         "Closed loop of the kinematic controller under perfect velocity tracking "
         "(the paper's assumption). Writes a CSV of every step and the Fig. 6 / Fig. 7 plots."))
     p.add_argument("--config", default="default.toml", help="TOML file or shipped name (default: default.toml)")
-    p.add_argument("--trajectory", choices=TRAJECTORY_NAMES, help="override the config's trajectory")
+    p.add_argument("--trajectory", choices=BUILTIN_TRAJECTORIES,
+                   help="override the config's trajectory (csv and python: name them in the config)")
     p.add_argument("--duration", type=float, help="simulated seconds (default: config simulation.duration_s)")
     p.add_argument("--settle", type=float, help="error figures over t >= settle (default: config, 20 s)")
     p.add_argument("--out", default="runs/simulate", help="output folder (default: runs/simulate)")

@@ -12,6 +12,7 @@ those fields: the core does not import the settings).
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 
@@ -182,6 +183,130 @@ class Waypoints(_Base):
                 tuple(ds * (pb - pa) for pa, pb in zip(a, b)))
 
 
+#: The spline's degree: 5 (quintic), so position, velocity, acceleration, jerk and snap are
+#: continuous (docs/missions.md: why not a cubic).
+SPLINE_DEGREE = 5
+
+
+def _horner(coeffs: tuple, s: float) -> float:
+    acc = 0.0
+    for c in coeffs:
+        acc = acc * s + c
+    return acc
+
+
+def _derivative(coeffs: tuple) -> tuple:
+    """Coefficients (highest power first) of the derivative of a polynomial."""
+    n = len(coeffs) - 1
+    return tuple(c * (n - i) for i, c in enumerate(coeffs[:-1]))
+
+
+@dataclass(frozen=True)
+class Spline(_Base):
+    """A piecewise polynomial through samples, held at its first and last points
+    outside them (zero velocity and acceleration there, as the waypoints).
+
+    ``breaks`` the segments' start times (from 0) and the end, ``pieces[i][axis]``
+    the position polynomial of segment i (highest power first, in t - breaks[i]).
+    Made by :func:`spline_through`; evaluated in plain floats (a bisection and three
+    Horner sums per call: no numpy in a cycle)."""
+    breaks: tuple[float, ...]
+    pieces: tuple[tuple[tuple[float, ...], ...], ...]
+    yaw: tuple[float, ...] | None = None     # the samples' yaw column, if any (not flown: docs/missions.md)
+
+    def __post_init__(self) -> None:
+        vel = tuple(tuple(_derivative(c) for c in p) for p in self.pieces)
+        object.__setattr__(self, "_vel", vel)
+        object.__setattr__(self, "_acc", tuple(tuple(_derivative(c) for c in p) for p in vel))
+
+    @property
+    def duration_s(self) -> float:  # type: ignore[override]
+        return self.breaks[-1]
+
+    def _locate(self, t: float) -> tuple[int, float] | None:
+        b = self.breaks
+        if not t > 0.0:
+            return None if t < 0.0 else (0, 0.0)
+        if t >= b[-1]:
+            return None
+        i = min(bisect.bisect_right(b, t) - 1, len(self.pieces) - 1)
+        return i, t - b[i]
+
+    def _end(self, t: float) -> Vec3:
+        piece = self.pieces[0] if t <= 0.0 else self.pieces[-1]
+        s = 0.0 if t <= 0.0 else self.breaks[-1] - self.breaks[-2]
+        return tuple(_horner(c, s) for c in piece)
+
+    def at(self, t: float) -> Sample:
+        where = self._locate(t)
+        if where is None:
+            return self._end(t), (0.0, 0.0, 0.0)
+        i, s = where
+        return (tuple(_horner(c, s) for c in self.pieces[i]),
+                tuple(_horner(c, s) for c in self._vel[i]))
+
+    def accel(self, t: float) -> Vec3:
+        where = self._locate(t)
+        if where is None:
+            return (0.0, 0.0, 0.0)
+        i, s = where
+        return tuple(_horner(c, s) for c in self._acc[i])
+
+
+def spline_through(t: tuple[float, ...], xyz: tuple[Vec3, ...], yaw: tuple[float, ...] | None = None,
+                   degree: int = SPLINE_DEGREE) -> Spline:
+    """The interpolating spline of ``degree`` through ``xyz`` at the increasing times ``t``
+    (shifted to start at 0): scipy's ``make_interp_spline`` (not-a-knot ends), converted
+    once to per-segment polynomials. Needs at least ``degree + 1`` samples."""
+    from scipy.interpolate import PPoly, make_interp_spline   # only for a trajectory from samples
+    t0 = t[0]
+    times = [ti - t0 for ti in t]
+    axes = []
+    for axis in range(3):
+        pp = PPoly.from_spline(make_interp_spline(times, [p[axis] for p in xyz], k=degree))
+        axes.append(pp)
+    x = axes[0].x
+    keep = [i for i in range(len(x) - 1) if x[i + 1] > x[i]]      # drop the end knots' empty intervals
+    breaks = tuple(float(x[i]) for i in keep) + (float(times[-1]),)
+    pieces = tuple(tuple(tuple(float(c) for c in pp.c[:, i]) for pp in axes) for i in keep)
+    return Spline(breaks, pieces, None if yaw is None else tuple(float(y) for y in yaw))
+
+
+@dataclass(frozen=True)
+class FromCallable(_Base):
+    """A trajectory given by a function ``f(t) -> (position, velocity, acceleration)``
+    (three 3-sequences, ENU m, m/s, m/s^2). Nothing raises here: a call that raises
+    or returns something else gives NaN, which the law turns into a hold with its reason."""
+    function: object
+    name: str = ""
+    duration: float | None = None
+
+    @property
+    def duration_s(self) -> float | None:  # type: ignore[override]
+        return self.duration
+
+    def sample(self, t: float) -> tuple[Vec3, Vec3, Vec3]:
+        try:
+            p, v, a = self.function(t)
+            out = tuple(tuple(float(c) for c in vec) for vec in (p, v, a))
+            if all(len(vec) == 3 for vec in out):
+                return out
+        except Exception:       # a user's function: any failure is a non-finite sample
+            pass
+        return (NAN3, NAN3, NAN3)
+
+    def at(self, t: float) -> Sample:
+        p, v, _a = self.sample(t)
+        return p, v
+
+    def accel(self, t: float) -> Vec3:
+        return self.sample(t)[2]
+
+
+NAN3: Vec3 = (math.nan, math.nan, math.nan)
+NAMES = ("saddle", "hover", "circle", "lemniscate", "waypoints", "csv", "python")
+
+
 def make_trajectory(cfg, name: str | None = None) -> _Base:
     """The trajectory named in the config (or ``name``), with its parameters."""
     name = name or cfg.name
@@ -195,4 +320,12 @@ def make_trajectory(cfg, name: str | None = None) -> _Base:
         return Lemniscate(cfg.lemniscate)
     if name == "waypoints":
         return Waypoints.from_params(cfg.waypoints)
-    raise ValueError(f"unknown trajectory {name!r}; expected one of saddle, hover, circle, lemniscate, waypoints")
+    if name == "csv":
+        if cfg.csv.spline is None:
+            raise ValueError("the csv trajectory has no samples (the settings read trajectory.csv.file)")
+        return cfg.csv.spline
+    if name == "python":
+        if cfg.python.function is None:
+            raise ValueError("the python trajectory has no function (the settings import trajectory.python.target)")
+        return FromCallable(cfg.python.function, cfg.python.target)
+    raise ValueError(f"unknown trajectory {name!r}; expected one of {', '.join(NAMES)}")

@@ -19,9 +19,12 @@ from companion.settings.sections import (SigningConfig, ConflictConfig, Failsafe
                                      MissionConfig, ProfileConfig, RateConfig, ServoConfig, ViewConfig)
 from companion.core.kinematics import ArmGeometry
 from companion.settings.params import ConfigError, Invalid, build, param
+from companion.settings import trajdata
 from companion.settings.tomlfile import read_toml, resolve
 
-TRAJECTORY_NAMES = ("saddle", "hover", "circle", "lemniscate", "waypoints")
+#: The shapes made from their parameters alone; csv and python bring their own (companion.settings.trajdata).
+BUILTIN_TRAJECTORIES = ("saddle", "hover", "circle", "lemniscate", "waypoints")
+TRAJECTORY_NAMES = BUILTIN_TRAJECTORIES + ("csv", "python")
 
 
 @dataclass(frozen=True)
@@ -169,6 +172,24 @@ class WaypointsParams:
 
 
 @dataclass(frozen=True)
+class CsvParams:
+    """Samples from a file: columns t, x, y, z (s, ENU m), optionally yaw (rad), any spacing."""
+    file: str = param("", doc="CSV file with a header row t,x,y,z[,yaw] (relative to the file that "
+                               "names it); a quintic spline through the rows (docs/missions.md)")
+    #: the spline made from the file by companion.settings.trajdata (not a key)
+    spline: object = field(default=None, compare=False, metadata={"internal": True})
+
+
+@dataclass(frozen=True)
+class PythonParams:
+    """A Python function of t returning (position, velocity, acceleration), ENU m, m/s, m/s^2."""
+    target: str = param("", doc="'module:function' (imported as Python imports it) or "
+                                 "'path/to/file.py:function' (relative to the file that names it)")
+    #: the imported function (companion.settings.trajdata; not a key)
+    function: object = field(default=None, compare=False, metadata={"internal": True})
+
+
+@dataclass(frozen=True)
 class TrajectoryConfig:
     name: str = param("saddle", choices=TRAJECTORY_NAMES)
     saddle: SaddleParams = param(SaddleParams())
@@ -176,6 +197,14 @@ class TrajectoryConfig:
     circle: CircleParams = param(CircleParams())
     lemniscate: LemniscateParams = param(LemniscateParams())
     waypoints: WaypointsParams = param(WaypointsParams())
+    csv: CsvParams = param(CsvParams())
+    python: PythonParams = param(PythonParams())
+
+    def __post_init__(self) -> None:
+        if self.name == "csv" and not self.csv.file:
+            raise Invalid("csv.file", "name = 'csv' needs the file of samples (t,x,y,z[,yaw])")
+        if self.name == "python" and not self.python.target:
+            raise Invalid("python.target", "name = 'python' needs 'module:function'")
 
 
 @dataclass(frozen=True)
@@ -256,7 +285,7 @@ def _merge(base: dict, over: dict) -> dict:
 
 
 def _load_table(path: Path, seen: tuple[Path, ...] = ()) -> dict:
-    table = read_toml(path)
+    table = trajdata.relative_to(read_toml(path), path)
     base = table.pop("base", None)
     if base is None:
         return table
@@ -278,4 +307,5 @@ def load_config(path: str | Path = "default.toml", overrides: dict | None = None
     table = _load_table(path)
     if overrides:
         table = _merge(table, overrides)
-    return dataclasses.replace(build(Config, table, file=str(path)), source=str(path))
+    cfg = dataclasses.replace(build(Config, table, file=str(path)), source=str(path))
+    return trajdata.attach(cfg)

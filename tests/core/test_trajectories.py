@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from companion.settings.config import TRAJECTORY_NAMES, TrajectoryConfig, WaypointsParams
+from companion.settings.config import BUILTIN_TRAJECTORIES, TrajectoryConfig, WaypointsParams
 from companion.core.trajectories import Waypoints, make_trajectory, min_jerk
 
 times = st.floats(0.0, 200.0, allow_nan=False)
@@ -18,7 +18,7 @@ def central_difference(f, t: float) -> np.ndarray:
     return (np.array(f(t + EPS)) - np.array(f(t - EPS))) / (2 * EPS)
 
 
-@pytest.mark.parametrize("name", TRAJECTORY_NAMES)
+@pytest.mark.parametrize("name", BUILTIN_TRAJECTORIES)
 @given(t=times)
 def test_velocity_is_the_derivative_of_position(name, t):
     traj = make_trajectory(TrajectoryConfig(), name)
@@ -26,7 +26,7 @@ def test_velocity_is_the_derivative_of_position(name, t):
     assert np.allclose(traj.at(t)[1], central_difference(lambda s: traj.at(s)[0], t), atol=1e-6)
 
 
-@pytest.mark.parametrize("name", TRAJECTORY_NAMES)
+@pytest.mark.parametrize("name", BUILTIN_TRAJECTORIES)
 @given(t=times)
 def test_acceleration_is_the_derivative_of_velocity(name, t):
     traj = make_trajectory(TrajectoryConfig(), name)
