@@ -13,6 +13,7 @@ from companion.settings.params import ConfigError
 COMMANDS = {
     "simulate": ("companion.cli.simulate", "offline closed loop under perfect velocity tracking, with plots"),
     "fly": ("companion.cli.fly", "fly a mission against an autopilot (or --sim, the built-in mock)"),
+    "check": ("companion.cli.check", "can the mission be flown? speed, acceleration, arm, fence, take-off"),
     "serve": ("companion.cli.serve", "the systemd service: fly when the pilot hands over control"),
     "sitl": ("sitl_mock.cli", "run the mock autopilot on MAVLink endpoints"),
     "view": ("companion.cli.view", "replay a finished flight (run dir or .tlog) in the browser"),

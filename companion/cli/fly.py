@@ -125,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
         cfg = load(args)
         core = app.make_core(cfg)
         duration = app.track_duration(cfg, core)
-        app.check_fence(cfg, core, duration, cfg.mission.shift_to_start)
+        app.check_feasible(cfg, core, duration, cfg.mission.shift_to_start)   # amm check, before anything
         endpoint = app.endpoint_of(cfg, bool(args.connect)) if not args.sim else None
         signing = app.open_signing(cfg)
         mock = None

@@ -84,7 +84,8 @@ def main(argv: list[str] | None = None) -> int:
         overrides.update(view_hooks.overrides(args))
         cfg = load_config(args.config, overrides or None)
         core = app.make_core(cfg)
-        app.track_duration(cfg, core)
+        # amm check, before anything: shifted to where it is handed over, no take-off of ours
+        app.check_feasible(cfg, core, app.track_duration(cfg, core), shifted=True, service=True)
         endpoint = app.endpoint_of(cfg, bool(args.connect))
         if not args.speedup > 0:
             raise LinkConfigError("--speedup must be > 0")

@@ -115,7 +115,7 @@ def fly_point(mission: str, companion: dict, mock: dict, seed: int, timeout_s: f
         cfg = load_config(mission, companion or None)
         core = app.make_core(cfg)
         duration = app.track_duration(cfg, core)
-        app.check_fence(cfg, core, duration, cfg.mission.shift_to_start)
+        feasible(mission, companion, cfg, core, duration)       # as amm fly: an infeasible point is not flown
         m = build_mock(mock, seed, cfg, "mock")
         stats = TrackStats(tuple(cfg.limits.vel_max_flu) + (cfg.limits.yaw_rate_max,)
                            + tuple(cfg.limits.joint_rate_max), *_joint_range(cfg))
@@ -136,6 +136,24 @@ def fly_point(mission: str, companion: dict, mock: dict, seed: int, timeout_s: f
     row["cpu_s"] = time.process_time() - c0
     row["rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return row
+
+
+#: (mission, the companion's overrides) -> the check's verdict: a sweep's points that vary only the
+#: mock share their companion configuration, and the check (tenths of a second) is made once for them.
+_CHECKED: dict = {}
+
+
+def feasible(mission: str, companion: dict, cfg: Config, core, duration: float) -> None:
+    """``amm check`` of a sweep's flight (ConfigError, recorded as the point's error, when infeasible)."""
+    key = (mission, repr(sorted(companion.items())) if companion else "")
+    if key not in _CHECKED:
+        try:
+            app.check_feasible(cfg, core, duration, cfg.mission.shift_to_start)
+            _CHECKED[key] = None
+        except ConfigError as err:
+            _CHECKED[key] = err
+    if _CHECKED[key] is not None:
+        raise _CHECKED[key]
 
 
 def _joint_range(cfg: Config):

@@ -19,7 +19,7 @@ from companion.runtime.clock import MonotonicClock, ScaledClock
 from companion.settings.config import Config
 from companion.core.control import control_step, feedforward_accel
 from companion.settings.core_config import control_config
-from companion.core.geofence import first_exit
+from companion.flight import feasibility
 from companion.mavlink.link import Endpoint
 from companion.settings.params import ConfigError
 from companion.runtime.rate import Overload, RateScheduler
@@ -57,16 +57,13 @@ def time_bound(cfg: Config, duration_s: float) -> float:
         + fs.arm_attempts * fs.arm_retry_interval_s
 
 
-def check_fence(cfg: Config, core: Core, duration_s: float, shifted: bool) -> None:
-    """Refuse, before take-off, a trajectory that leaves the geofence."""
-    if shifted:
-        return      # where it starts is known only in flight; the runtime fence applies
-    n = max(2, int(duration_s / 0.1))
-    path = ((k * duration_s / n, core.trajectory.at(k * duration_s / n)[0]) for k in range(n + 1))
-    hit = first_exit(path, cfg.geofence)
-    if hit:
-        raise ConfigError(cfg.source, "geofence",
-                          f"the trajectory leaves the fence at t = {hit[0]:.1f} s: {hit[1]}")
+def check_feasible(cfg: Config, core: Core, duration_s: float, shifted: bool, service: bool = False):
+    """``amm check``'s verdict (:func:`companion.flight.feasibility.check`); ConfigError naming the
+    file and the first limit broken, with where and the value, when the mission cannot be flown."""
+    verdict = feasibility.check(cfg, core, duration_s, shifted, service)
+    if not verdict.feasible:
+        raise ConfigError(cfg.source, verdict.first.key, f"infeasible mission (amm check): {verdict.problem}")
+    return verdict
 
 
 def endpoint_of(cfg: Config, from_command_line: bool) -> Endpoint:

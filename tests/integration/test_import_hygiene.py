@@ -2,7 +2,8 @@
 machinery, no browser automation (issue 11: a companion computer runs light).
 
 Checked in a fresh interpreter, after the fly command's module is imported, a
-mission loaded, the core made (the control law run once), a UDP link opened
+mission loaded, the core made (the control law run once), the mission checked
+(``amm check``), a UDP link opened
 and drained (everything a ``--connect`` flight does before its loop) and the
 inner loop's lag fitted, as after the landing.
 """
@@ -28,6 +29,7 @@ cfg = fly.load(args)
 core = app.make_core(cfg)
 h_d, hdot_d = core.trajectory.at(0.0)
 core.control((0.0, 0.0, 3.0, 0.0, *cfg.mission.arm_posture_rad), h_d, hdot_d, 0.02)
+app.check_feasible(cfg, core, app.track_duration(cfg, core), False)     # amm check, as fly runs it
 app.check_budget(cfg, app.endpoint_of(cfg, True))
 link = Link(app.endpoint_of(cfg, True), MonotonicClock())
 assert link.open(), link.last_error

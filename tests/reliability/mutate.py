@@ -123,8 +123,8 @@ MUTATIONS = (
              "self.tally.errors_m.append(s.error_m)", "self.tally.errors_m.append(0.5 * s.error_m)",
              (f"{LOCKSTEP}::test_flown_figures_pinned",
               "tests/integration/test_error_from_tlog.py::test_reported_error_agrees_with_the_tlog")),
-    Mutation("M11 no fence pre-check", "companion/runtime/app.py", "    if hit:\n        raise ConfigError",
-             "    if False:\n        raise ConfigError", (f"{REL}test_rel_refuse.py::test_mission_leaving",)),
+    Mutation("M11 no fence pre-check", "companion/flight/feasibility.py",
+             "        if why:\n            return f\"{what} {why}\"", "        if False:\n            return f\"{what} {why}\"", (f"{REL}test_rel_refuse.py::test_mission_leaving",)),
 )
 
 
