@@ -12,7 +12,8 @@ telemetry failsafe during an overload episode is an overload failsafe).
 from __future__ import annotations
 
 from companion.flight import ident, servo
-from companion.flight.intents import Address, LinkChange, LinkEvent, Overload, Received, StopRequest
+from companion.flight.intents import (Address, JointFeedback, LinkChange, LinkEvent, Overload, Received,
+                                      StopRequest)
 from companion.flight.profile import profile_for
 from companion.flight.records import (Attitude, CommandAck, CommandKind, HomePosition, LocalPosition,
                                       ServoOutputs, StatusText, TruePose)
@@ -33,6 +34,9 @@ class InboxMixin:
                 self.note(now, f"link dropped: {item.detail}")
             elif item.change is LinkChange.REOPENED:
                 self.note(now, "link reopened")
+        elif isinstance(item, JointFeedback):
+            self.arm.measured(item.t_s, item.angles)     # the law and the error use what the servos report
+            self.follow.feedback(item)
         elif isinstance(item, Overload):
             self.supervisor.s.overloaded = item.text if item.active else ""
         elif isinstance(item, StopRequest) and not self.supervisor.s.stop_reason:

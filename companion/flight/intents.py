@@ -57,7 +57,19 @@ class Overload:
     text: str = ""
 
 
-Inbound = Union[Received, LinkEvent, StopRequest, Overload]
+@dataclass(frozen=True)
+class JointFeedback:
+    """What a bus that reports positions read this cycle (the shell's read, before the step).
+
+    ``angles`` per joint in rad (NaN: no valid answer from it this cycle), ``errors`` the
+    servos' hardware error status (0: none), ``detail`` per joint why it did not answer."""
+    t_s: float
+    angles: tuple
+    errors: tuple = (0, 0, 0)
+    detail: tuple = ("", "", "")
+
+
+Inbound = Union[Received, LinkEvent, StopRequest, Overload, JointFeedback]
 
 
 # --- outbox -----------------------------------------------------------------
@@ -97,6 +109,19 @@ class ActuatorCommand:
 
 
 @dataclass(frozen=True)
+class JointTargets:
+    """All joints' targets in rad, every cycle, for a bus that takes angles (Dynamixel)."""
+    angles: tuple
+
+
+@dataclass(frozen=True)
+class ArmSafe:
+    """The arm's defined safe state (``servos.safe_action``: hold or limp), on a failsafe."""
+    action: str
+    reason: str = ""
+
+
+@dataclass(frozen=True)
 class StreamRequest:
     stream: Stream
     rate_hz: float
@@ -119,8 +144,8 @@ class OurHeartbeat:
     """The companion's own heartbeat (an onboard controller)."""
 
 
-Outbound = Union[Address, SendSetpoint, Command, ServoCommand, ActuatorCommand, StreamRequest,
-                 ParamRead, ParamWrite, OurHeartbeat]
+Outbound = Union[Address, SendSetpoint, Command, ServoCommand, ActuatorCommand, JointTargets, ArmSafe,
+                 StreamRequest, ParamRead, ParamWrite, OurHeartbeat]
 
 
 # --- the cycle's record -----------------------------------------------------
@@ -140,3 +165,4 @@ class CycleLog:
     saturated: bool = False
     period_s: float = math.nan
     reason: str = ""
+    q_cmd: tuple = NAN3          # the joints' targets (q_arm: the arm's state, measured on a feedback bus)

@@ -133,6 +133,7 @@ class FailsafeKind(enum.Enum):
     MODE_CHANGED = "mode_changed"      # the pilot or a GCS chose another mode
     DISARMED = "disarmed"
     GAVE_UP = "gave_up"                # a bounded wait ran out
+    SERVO = "servo"                    # a joint stopped following: stall, error bit, no answer
 
 
 @dataclass(frozen=True)

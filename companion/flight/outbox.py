@@ -15,7 +15,8 @@ from __future__ import annotations
 import math
 
 from companion.flight import ident, servo
-from companion.flight.intents import ActuatorCommand, Address, OurHeartbeat, SendSetpoint, ServoCommand
+from companion.flight.intents import (ActuatorCommand, Address, JointTargets, OurHeartbeat, SendSetpoint,
+                                      ServoCommand)
 from companion.flight.mission import COMMANDING, Phase
 from companion.flight.records import Setpoint
 
@@ -48,6 +49,14 @@ class OutboxMixin:
         self._heartbeat(now)
 
     def _send_arm(self, now: float) -> None:
+        if self.cfg.servos.feedback:
+            # a bus that takes angles: every joint's target, every cycle (one sync write)
+            if not self.arm_engaged:
+                self.arm_engaged = True
+                self.follow.restart(now)
+            self._out.append(JointTargets(tuple(self.q_target)))
+            self.tally.servo_commands += len(self.q_target)
+            return
         due = self.servos.due(now, self.q_target)
         if not due:
             return

@@ -148,6 +148,12 @@ class ArmState:
         self.sent_t: list[float] = [-math.inf] * n
         self.report_pwm: tuple = ()
         self.report_t = -math.inf
+        self.measured_q: tuple = ()          # a feedback bus's joint angles (rad; NaN: no answer)
+        self.measured_t = -math.inf
+
+    def measured(self, t_s: float, angles: tuple) -> None:
+        """Joint angles a bus read at ``t_s`` (a Dynamixel bus: the servos' present positions)."""
+        self.measured_q, self.measured_t = tuple(angles), t_s
 
     def sent(self, now_s: float, channel_pwm: dict) -> None:
         """PWM values that left for channels (channel -> us)."""
@@ -177,6 +183,9 @@ class ArmState:
         constant, advanced from the previous call (called once per cycle)."""
         raw = tuple(qt if p is None else angle_for(p, cal)
                     for p, qt, cal in zip(self.pwm(now_s), target, self.joints))
+        if self.measured_q and now_s - self.measured_t <= self.fresh_s:
+            # measured: what the servos report, where they answered (no model: they are there)
+            return tuple(m if math.isfinite(m) else r for m, r in zip(self.measured_q, raw))
         if self.lag_s <= 0.0:
             return raw
         if self._model is None or now_s < self._model_t:
@@ -186,3 +195,68 @@ class ArmState:
             self._model = [m + (r - m) * a for m, r in zip(self._model, raw)]
         self._model_t = now_s
         return tuple(self._model)
+
+
+class FollowWatch:
+    """A bus that reports positions: is every joint following its command?
+
+    Three reasons to stop (each a failsafe, with the joint and its servo's id):
+    a hardware error the servo reports (at once); no valid answer for
+    ``follow_timeout_s`` (nothing, a bad CRC, the device gone); a measured
+    angle more than ``follow_tolerance_rad`` from its command that has not
+    come half a tolerance closer for ``follow_timeout_s`` (a stall: blocked,
+    overloaded, or torque lost; a joint still on its way, slowed by its
+    profile velocity, is not stalled)."""
+
+    def __init__(self, cfg: ServoConfig, t0: float) -> None:
+        self.cfg = cfg
+        n = len(cfg.joints)
+        self.answered_t = [t0] * n            # last valid answer per joint
+        self.off_since: list[float | None] = [None] * n
+        self.off_ref = [0.0] * n              # how far off it was when off_since started
+        self.errors = (0,) * n
+        self.detail = ("",) * n
+        self.q: tuple = ()
+        self.t = -math.inf
+        self.tripped = ""
+
+    def feedback(self, fb) -> None:
+        """A :class:`~companion.flight.intents.JointFeedback`."""
+        self.q, self.t = tuple(fb.angles), fb.t_s
+        self.errors, self.detail = tuple(fb.errors), tuple(fb.detail)
+        for j, a in enumerate(self.q):
+            if math.isfinite(a):
+                self.answered_t[j] = fb.t_s
+
+    def restart(self, now: float) -> None:
+        """The arm is commanded again (take-off, a new hand-over): the clocks start now."""
+        self.answered_t = [now] * len(self.answered_t)
+        self.off_since = [None] * len(self.off_since)
+        self.tripped = ""
+
+    def check(self, now: float, target: tuple) -> str:
+        """'' while every joint follows, else why not (once: then '' until restart)."""
+        if self.tripped:
+            return ""
+        cfg, why = self.cfg, ""
+        for j, cal in enumerate(cfg.joints):
+            name = f"joint q{j + 1} (id {cal.id})"
+            if self.errors[j]:
+                why = f"servo bus: {name} reports a hardware error (status 0x{self.errors[j]:02x})"
+            elif now - self.answered_t[j] > cfg.follow_timeout_s:
+                detail = self.detail[j] if j < len(self.detail) else ""
+                why = (f"servo bus: no answer from {name} for {now - self.answered_t[j]:.2f} s"
+                       + (f" ({detail})" if detail else ""))
+            elif j < len(self.q) and math.isfinite(self.q[j]) and self.t == now:
+                off = abs(self.q[j] - target[j])
+                if off <= cfg.follow_tolerance_rad:
+                    self.off_since[j] = None
+                elif self.off_since[j] is None or off < self.off_ref[j] - 0.5 * cfg.follow_tolerance_rad:
+                    self.off_since[j], self.off_ref[j] = now, off     # off, or still coming closer
+                elif now - self.off_since[j] > cfg.follow_timeout_s:
+                    why = (f"servo bus: {name} stalled: commanded {target[j]:.3f} rad, at {self.q[j]:.3f} rad "
+                           f"for {now - self.off_since[j]:.2f} s (more than {cfg.follow_tolerance_rad:g} rad off)")
+            if why:
+                self.tripped = why
+                return why
+        return ""

@@ -22,7 +22,7 @@ from pathlib import Path
 _USEC = struct.Struct(">Q")
 CSV_FIELDS = ("t_s", "phase", "hd_x", "hd_y", "hd_z", "h_x", "h_y", "h_z",
               "e_x", "e_y", "e_z", "u_l", "u_m", "u_n", "omega", "dq1", "dq2", "dq3",
-              "q1", "q2", "q3", "saturated", "period_ms", "reason")
+              "q1", "q2", "q3", "q1_cmd", "q2_cmd", "q3_cmd", "saturated", "period_ms", "reason")
 
 
 class _TimedFlush:
@@ -84,13 +84,13 @@ class CycleCsv(_TimedFlush):
     def write(self, log) -> None:
         """A sink of the flight step's :class:`companion.flight.intents.CycleLog`."""
         self.row(log.t_s, log.phase, log.h_d, log.h, log.e, log.v, log.q_arm, log.saturated,
-                 log.period_s, log.reason)
+                 log.period_s, log.reason, log.q_cmd)
 
     def row(self, t_s: float, phase: str, h_d, h, e, v, q_arm, saturated: bool,
-            period_s: float, reason: str) -> None:
+            period_s: float, reason: str, q_cmd=(math.nan,) * 3) -> None:
         if self._fh is None:
             return
-        nums = (*h_d, *h, *e, *v, *q_arm)
+        nums = (*h_d, *h, *e, *v, *q_arm, *q_cmd)
         period_ms = period_s * 1e3
         if len(nums) == _NUMS and type(t_s) is float and type(period_ms) is float \
                 and all(type(x) is float for x in nums):
@@ -99,14 +99,14 @@ class CycleCsv(_TimedFlush):
                                    _field(reason)))
         else:
             self._w.writerow([_fmt(t_s), phase, *map(_fmt, h_d), *map(_fmt, h), *map(_fmt, e),
-                              *map(_fmt, v), *map(_fmt, q_arm), int(bool(saturated)),
+                              *map(_fmt, v), *map(_fmt, q_arm), *map(_fmt, q_cmd), int(bool(saturated)),
                               _fmt(period_ms), reason])
         self.rows += 1
         self._wrote(t_s)
 
 
-#: The numbers of a row between ``phase`` and ``saturated``: h_d, h, e (3 each), v (7), q_arm (3).
-_NUMS = 19
+#: The numbers of a row between ``phase`` and ``saturated``: h_d, h, e (3 each), v (7), q_arm, q_cmd (3 each).
+_NUMS = 22
 #: One row of floats as csv.writer writes it ("%.6g" is ``_fmt``'s f"{x:.6g}"; nan is "nan" either way).
 _ROW = "%.6g,%s," + "%.6g," * _NUMS + "%d,%.6g,%s\r\n"
 

@@ -54,7 +54,7 @@ class FlightLoop:
         self._link_seen, self._link_error = (0, 0), ""     # link drops, opens; its last error
         self.keeper = keeper                  # companion.runtime.paramkeep.ParamKeeper or None
         self.physical_errors_m = ErrorStats()  # lockstep: the error from the simulator's physical state
-        self.bus = servobus.router(cfg, bus, self.note)   # a direct servos.bus takes the arm commands
+        self.bus = servobus.router(cfg, bus, self.note)   # a direct servos.bus: the arm's commands
         # signing on: does the autopilot answer unsigned requests? (companion.mavlink.probe)
         self.probe = UnsignedProbe() if getattr(link, "signing", None) is not None else None
         if keeper is not None:
@@ -115,9 +115,9 @@ class FlightLoop:
         inbox = self._link_events()
         if self._stop and not self.flight.stop_reason:
             inbox.append(StopRequest(self._stop))
-        if self._overload is not None:
-            inbox.append(self._overload)
-            self._overload = None
+        inbox += [o for o in (self._overload,) if o is not None]
+        self._overload = None
+        inbox += self.bus.read(now) if self.bus is not None else []    # a feedback bus: the servos' positions
         for msg, t in msgs:
             record = codec.decode(msg, t)
             if record is not None:

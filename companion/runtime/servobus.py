@@ -12,7 +12,11 @@ A driver is one class: a :class:`ServoBus` (``open``, ``write``, ``close``)
 registered under its scheme with :func:`driver`. :class:`SerialServoBus`
 does the port; a serial protocol only adds ``frame(channel_pwm) -> bytes``.
 Drivers here: ``maestro`` (Pololu Mini Maestro 12/18/24) and
-``micromaestro`` (Micro Maestro 6), compact protocol, see :class:`Maestro`.
+``micromaestro`` (Micro Maestro 6), compact protocol, see :class:`Maestro`;
+``dynamixel`` (protocol 2.0, with feedback: :mod:`companion.runtime.dynamixel`,
+imported only when named). A bus with ``feedback`` takes the joints' angles
+(:class:`~companion.flight.intents.JointTargets`) and is read before each
+step (:meth:`BusRouter.read`: the servos' present positions for the law).
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ from typing import Callable, Protocol
 
 import serial
 
-from companion.flight.intents import ActuatorCommand, ServoCommand
+from companion.flight.intents import ActuatorCommand, ArmSafe, JointFeedback, JointTargets, ServoCommand
 from companion.flight.outbox import sent_pwm
 from companion.settings.params import ConfigError
 from companion.settings.sections import parse_bus
@@ -52,6 +56,8 @@ class ServoBus(Protocol):
 
 #: scheme -> driver class
 DRIVERS: dict[str, type] = {}
+#: scheme -> the module that registers its driver when imported (a dependency only its users load)
+LAZY = {"dynamixel": "companion.runtime.dynamixel"}
 
 
 def driver(cls: type) -> type:
@@ -179,16 +185,28 @@ def make_bus(cfg) -> SerialServoBus | None:
     spec = parse_bus(cfg.servos.bus)
     if spec is None:
         return None
+    if spec.scheme in LAZY and spec.scheme not in DRIVERS:
+        import importlib
+        importlib.import_module(LAZY[spec.scheme])
     cls = DRIVERS.get(spec.scheme)
     if cls is None:
         raise ConfigError(cfg.source, "servos.bus", f"no servo bus driver {spec.scheme!r}; "
-                                                    f"known: {', '.join(sorted(DRIVERS))}")
+                                                    f"known: {', '.join(sorted(set(DRIVERS) | set(LAZY)))}")
     for j, cal in enumerate(cfg.servos.joints):
         if cal.channel not in cls.channels:
             raise ConfigError(cfg.source, f"servos.joints[{j}].channel",
                               f"{cal.channel}: the {spec.scheme} bus has channels "
                               f"{cls.channels.start}-{cls.channels.stop - 1}")
-    return cls(spec.device, spec.baud)
+    if not hasattr(cls, "from_config"):
+        return cls(spec.device, spec.baud)
+    ids = [cal.id for cal in cfg.servos.joints]
+    for j, dxl_id in enumerate(ids):
+        if not 1 <= dxl_id <= 252:
+            raise ConfigError(cfg.source, f"servos.joints[{j}].id",
+                              f"the {spec.scheme} bus needs each joint's servo id (1-252), got {dxl_id}")
+        if dxl_id in ids[:j]:
+            raise ConfigError(cfg.source, f"servos.joints[{j}].id", f"the id {dxl_id} is also servos.joints[{ids.index(dxl_id)}].id")
+    return cls.from_config(spec, cfg)
 
 
 class BusRouter:
@@ -201,29 +219,50 @@ class BusRouter:
         self.writes = self.bytes = self.targets = self.errors = 0
         self.last: tuple = ()                 # (clock time, channel -> PWM) of the last write
 
+    @property
+    def feedback(self) -> bool:
+        return bool(getattr(self.bus, "feedback", False))
+
+    def read(self, now: float) -> list:
+        """A bus that reports positions: [this cycle's present positions] ([]: it does not)."""
+        if not self.feedback:
+            return []
+        angles, errors, detail = self.bus.read()
+        return [JointFeedback(now, angles, errors, detail)]
+
     def route(self, outbox, now: float) -> list:
         """The outbox without its arm commands, which went to the bus."""
         rest, frame = [], {}
         for intent in outbox:
             if type(intent) in (ServoCommand, ActuatorCommand):
                 frame.update(sent_pwm([intent]))
+            elif type(intent) is JointTargets:
+                self._write(lambda: self.bus.write_angles(intent.angles), now, intent.angles)
+            elif type(intent) is ArmSafe:
+                self.note(f"servo bus {self.name}: {self.bus.safe(intent.action)} ({intent.reason})")
             else:
                 rest.append(intent)
         if frame:
-            try:
-                self.bytes += self.bus.write(frame)
-                self.writes += 1
-                self.targets += len(frame)
-                self.last = (now, frame)
-            except OSError as err:
-                self.errors += 1
-                if self.errors == 1:
-                    self.note(f"WARNING servo bus {self.name}: {err}")
+            self._write(lambda: self.bus.write(frame), now, frame)
         return rest
 
+    def _write(self, write, now: float, frame) -> None:
+        try:
+            self.bytes += write()
+            self.writes += 1
+            self.targets += len(frame)
+            self.last = (now, frame)
+        except OSError as err:
+            self.errors += 1
+            if self.errors == 1:
+                self.note(f"WARNING servo bus {self.name}: {err}")
+
     def report(self) -> dict:
-        return {"bus": self.name, "writes": self.writes, "targets": self.targets,
-                "bytes": self.bytes, "errors": self.errors}
+        out = {"bus": self.name, "writes": self.writes, "targets": self.targets,
+               "bytes": self.bytes, "errors": self.errors}
+        if self.feedback:
+            out.update(reads=self.bus.reads, read_failures=self.bus.read_failures, bad_crc=self.bus.bad_crc)
+        return out
 
 
 def router(cfg, bus: ServoBus | None, note: Callable[[str], None]) -> BusRouter | None:

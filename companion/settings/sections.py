@@ -152,6 +152,12 @@ class JointCalibration:
     max_rad: float = param(1.5, unit="rad", doc="and below this")
     pwm_min_us: float = param(1000.0, unit="us", min=800.0, max=2200.0, doc="PWM output limits")
     pwm_max_us: float = param(2000.0, unit="us", min=800.0, max=2200.0, doc="PWM output limits")
+    id: int = param(0, min=0, max=252, doc="the joint's Dynamixel ID (servos.bus = 'dynamixel:...'; "
+                                           "0 = not set, required there)")
+    units_per_rad: float = param(651.8986469044033, unit="1/rad", gt=0.0,
+                                 doc="Dynamixel position units per radian (X series: 4096 a turn)")
+    zero_units: float = param(2048.0, min=-1048575.0, max=1048575.0,
+                              doc="the Dynamixel position (units) at 0 rad, before direction")
 
     def __post_init__(self) -> None:
         if self.direction not in (-1, 1):
@@ -169,6 +175,8 @@ def _default_joints() -> tuple[JointCalibration, ...]:
             JointCalibration(channel=11, min_rad=0.0, max_rad=2.5))
 
 
+#: Buses whose servos take joint angles and report where they are (companion/runtime/dynamixel.py).
+FEEDBACK_BUSES = ("dynamixel",)
 #: ``servos.bus``: the default (the arm is driven through the autopilot), or
 #: ``SCHEME:DEVICE[,BAUD]``; the schemes are companion/runtime/servobus.py's drivers.
 AUTOPILOT_BUS = "autopilot"
@@ -203,7 +211,8 @@ class ServoConfig:
     bus: str = param(AUTOPILOT_BUS,
                      doc="where arm commands go: 'autopilot' (DO_SET_SERVO / DO_SET_ACTUATOR on the MAVLink "
                          "link) or a servo controller on the companion, SCHEME:DEVICE[,BAUD], e.g. "
-                         "'maestro:/dev/ttyACM0' (Pololu Mini Maestro) or 'micromaestro:/dev/ttyACM0'")
+                         "'maestro:/dev/ttyACM0' (Pololu Mini Maestro), 'micromaestro:/dev/ttyACM0' or "
+                         "'dynamixel:/dev/ttyUSB0,1000000' (Dynamixel protocol 2.0, with feedback)")
     joints: tuple[JointCalibration, ...] = param(_default_joints(), length=3,
                                                  doc="one calibration per arm joint q1, q2, q3")
     deadband_us: float = param(0.0, unit="us", min=0.0, max=100.0,
@@ -222,6 +231,15 @@ class ServoConfig:
                                       doc="SERVO_OUTPUT_RAW mismatch reported beyond this")
     check_age_s: float = param(0.5, unit="s", min=0.0, max=10.0,
                                doc="... for a command at least this old (the output had time to move)")
+    safe_action: str = param("hold", choices=("hold", "limp"),
+                             doc="a bus that reports positions (dynamixel), on every failsafe and at exit: "
+                                 "hold where the arm is (goal = present position, torque on) or limp "
+                                 "(torque off); never a jump to an old target")
+    follow_tolerance_rad: float = param(0.2, unit="rad", gt=0.0, max=3.0,
+                                        doc="a measured joint this far from its command ...")
+    follow_timeout_s: float = param(0.5, unit="s", gt=0.0, max=10.0,
+                                    doc="... for this long is stalled (a failsafe); a joint that does not "
+                                        "answer for this long too")
 
     def __post_init__(self) -> None:
         channels = [j.channel for j in self.joints]
@@ -240,6 +258,12 @@ class ServoConfig:
     def direct(self) -> bool:
         """The arm is driven on a bus of the companion's own (``bus`` is not ``autopilot``)."""
         return self.bus != AUTOPILOT_BUS
+
+    @property
+    def feedback(self) -> bool:
+        """The bus takes joint angles and reports the servos' positions (a Dynamixel bus)."""
+        spec = parse_bus(self.bus)
+        return spec is not None and spec.scheme in FEEDBACK_BUSES
 
 
 @dataclass(frozen=True)

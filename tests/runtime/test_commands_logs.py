@@ -52,4 +52,4 @@ def test_csv_rows_and_flush(tmp_path):
     c.row(3.0, "hold", nan3, nan3, nan3, (0.0,) * 7, (0, 0, 0), True, 0.02, "hold")
     c.close()
     last = (tmp_path / "c.csv").read_text().splitlines()[-1].split(",")
-    assert last[1] == "hold" and last[2] == "nan" and last[21] == "1"
+    assert last[1] == "hold" and last[2] == "nan" and last[21:24] == ["nan"] * 3 and last[24] == "1"

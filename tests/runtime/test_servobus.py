@@ -142,8 +142,8 @@ def test_make_bus_knows_its_drivers_and_their_channels():
     assert type(bus) is Maestro and bus.device == "/dev/ttyACM0" and bus.baud == 57600 and bus.port is None
     assert servobus.DRIVERS["maestro"] is Maestro and servobus.DRIVERS["micromaestro"] is MicroMaestro
     with pytest.raises(ConfigError) as err:
-        servobus.make_bus(load_config("default.toml", {"servos": {"bus": "dynamixel:/dev/ttyUSB0"}}))
-    assert err.value.key == "servos.bus" and "maestro" in err.value.problem
+        servobus.make_bus(load_config("default.toml", {"servos": {"bus": "herkulex:/dev/ttyUSB0"}}))
+    assert err.value.key == "servos.bus" and "maestro" in err.value.problem and "dynamixel" in err.value.problem
     with pytest.raises(ConfigError) as err:      # the default channels 9-11 are not on a Micro Maestro
         servobus.make_bus(load_config("default.toml", {"servos": {"bus": "micromaestro:/dev/ttyACM0"}}))
     assert err.value.key == "servos.joints[0].channel" and "0-5" in err.value.problem
