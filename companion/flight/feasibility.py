@@ -136,8 +136,9 @@ def _inside(fence_cfg, vehicle, vel, tip) -> str:
     the velocity (the runtime fence's lookahead point), else what leaves it."""
     ahead = geofence.ahead(vehicle, vel, fence_cfg)
     tip_ahead = tuple(a + (b - c) for a, b, c in zip(tip, ahead, vehicle))
-    for what, point in (("vehicle", vehicle), ("end effector", tip), ("vehicle", ahead),
-                        ("end effector", tip_ahead)):
+    later = f" {fence_cfg.lookahead_s:g} s ahead"
+    for what, point in (("vehicle", vehicle), ("end effector", tip), ("vehicle" + later, ahead),
+                        ("end effector" + later, tip_ahead)):
         why = geofence.outside(point, fence_cfg)
         if why:
             return f"{what} {why}"

@@ -100,6 +100,16 @@ def test_a_shifted_trajectory_is_checked_by_its_extent():
     assert not v.feasible and "spans 4.20 m in x, more than the fence's 3.00 m" in v.problem
 
 
+def test_a_python_trajectory_that_fails_on_the_way_is_found_before_the_flight(tmp_path):
+    (tmp_path / "paths.py").write_text("def f(t):\n    if t > 3.0:\n        raise RuntimeError('boom')\n"
+                                       "    return (0.0, 0.0, 3.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)\n")
+    m = tmp_path / "p.toml"
+    m.write_text('base = "missions/saddle.toml"\n[trajectory]\nname = "python"\n'
+                 '[trajectory.python]\ntarget = "paths.py:f"\n')
+    v = verdict(str(m))
+    assert not v.feasible and "the law holds at t = 3.02 s" in v.problem and "non-finite" in v.problem
+
+
 def test_the_table_and_the_json(capsys):
     assert cli.main(["check", "saddle"]) == 0
     out = capsys.readouterr()
