@@ -4,7 +4,9 @@ Decoded records update the autopilot view and the estimate; the first
 autopilot heartbeat binds the profile and addresses it (an
 :class:`~companion.flight.intents.Address` in the outbox); acks go to the
 command tracker (arm-output acks only to counters); the autopilot's
-warnings and arm-output mismatches become notes; link changes, a
+warnings and arm-output mismatches become notes; a feedback bus's joint
+angles (:class:`~companion.flight.intents.JointFeedback`) become the arm's
+state and the follow watch's input; link changes, a
 signal's stop request and the shell's overload episodes are recorded (a
 telemetry failsafe during an overload episode is an overload failsafe).
 """
@@ -22,7 +24,7 @@ ARM_OUTPUTS = (CommandKind.SET_SERVO, CommandKind.SET_ACTUATOR)
 
 
 class InboxMixin:
-    """Needs the FlightCore's cfg, vehicle, estimator, commands, servos, arm, truth, tally,
+    """Needs the FlightCore's cfg, vehicle, estimator, commands, servos, arm, follow, truth, tally,
     supervisor, profile, bound, link_error, _out and note()."""
 
     def _take(self, item, now: float) -> None:

@@ -15,15 +15,15 @@ from __future__ import annotations
 import math
 
 from companion.flight import ident, servo
-from companion.flight.intents import (ActuatorCommand, Address, JointTargets, OurHeartbeat, SendSetpoint,
-                                      ServoCommand)
-from companion.flight.mission import COMMANDING, Phase
+from companion.flight.intents import (ActuatorCommand, Address, ArmSafe, JointTargets, OurHeartbeat,
+                                      SendSetpoint, ServoCommand)
+from companion.flight.mission import COMMANDING, Event, FailsafeKind, Phase, Reason
 from companion.flight.records import Setpoint
 
 
 class OutboxMixin:
-    """Needs the FlightCore's cfg, phase, bound, profile, servos, q_target, arm, tally,
-    timing, last_heartbeat_sent, hb_lost, yielded and _out."""
+    """Needs the FlightCore's cfg, phase, bound, profile, servos, q_target, arm, tally, feedback_bus,
+    arm_engaged, follow, timing, last_heartbeat_sent, hb_lost, yielded and _out."""
 
     def _send(self, now: float, out, est) -> None:
         if not self.bound:
@@ -49,7 +49,7 @@ class OutboxMixin:
         self._heartbeat(now)
 
     def _send_arm(self, now: float) -> None:
-        if self.cfg.servos.feedback:
+        if self.feedback_bus:
             # a bus that takes angles: every joint's target, every cycle (one sync write)
             if not self.arm_engaged:
                 self.arm_engaged = True
@@ -68,6 +68,17 @@ class OutboxMixin:
         self._out.extend(cmds)
         self.tally.servo_commands += len(cmds)
         self.arm.sent(now, sent_pwm(cmds))
+
+    def _watch_arm(self, now: float) -> list:
+        """A feedback bus: [a failsafe event] when a commanded joint stopped following."""
+        why = self.follow.check(now, self.q_target) if self.arm_engaged else ""
+        return [(Event.FAILSAFE, Reason(FailsafeKind.SERVO, why))] if why else []
+
+    def _safe_arm(self, failsafes_before: int) -> None:
+        """Every failsafe on a feedback bus: the arm to its defined safe state (hold or limp), once."""
+        if len(self.tally.failsafes) > failsafes_before and self.feedback_bus and self.arm_engaged:
+            self.arm_engaged = False
+            self._out.append(ArmSafe(self.cfg.servos.safe_action, self.tally.failsafes[-1].reason))
 
     def _heartbeat(self, now: float) -> None:
         # Only while the loop is healthy: this is called from a completed cycle,

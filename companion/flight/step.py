@@ -43,7 +43,7 @@ from typing import Callable
 from companion.flight import ident, servo
 from companion.flight.commands import CommandTracker
 from companion.flight.estimator import Estimator
-from companion.flight.intents import ArmSafe, Command, CycleLog
+from companion.flight.intents import Command, CycleLog
 from companion.flight.mission import (COMMANDING, MISSION, SERVICE, Event, FailsafeKind, Phase, Reason,
                                       next_phase)
 from companion.flight.memory import StopMemory, new_memory
@@ -103,6 +103,7 @@ class FlightCore(InboxMixin, OutboxMixin):
         self.q_arm = self.q_target
         self.follow = servo.FollowWatch(cfg.servos, t0)  # a feedback bus: is each joint following?
         self.arm_engaged = False                # a feedback bus: commanded since the last safe action
+        self.feedback_bus = cfg.servos.feedback  # the bus takes angles and reports positions
         self.trajectory = core.trajectory
         self.tally, self.timing, self.setup = Tally(), CycleTiming(), Setup()
         self.tally.timeout_param = self.setup.timeout_param
@@ -170,10 +171,7 @@ class FlightCore(InboxMixin, OutboxMixin):
         events = self.supervisor.check(now, self.phase, est, self.profile, self.q_arm, sup_notes)
         for text in sup_notes:
             self.note(now, text)
-        if self.arm_engaged:
-            why = self.follow.check(now, self.q_target)
-            if why:
-                events.append((Event.FAILSAFE, Reason(FailsafeKind.SERVO, why)))
+        events += self._watch_arm(now)
         failsafes = len(self.tally.failsafes)
         for event, reason in events:
             if event is None:
@@ -186,10 +184,7 @@ class FlightCore(InboxMixin, OutboxMixin):
         if out.event is not None:
             kind = FailsafeKind.GAVE_UP if out.event is Event.GIVE_UP else FailsafeKind.NONE
             self._apply(out.event, now, Reason(kind, out.setpoint.reason if out.setpoint else ""))
-        if len(self.tally.failsafes) > failsafes and self.cfg.servos.feedback and self.arm_engaged:
-            # every failsafe: the arm to its defined safe state (hold where it is, or limp), once
-            self.arm_engaged = False
-            self._out.append(ArmSafe(self.cfg.servos.safe_action, self.tally.failsafes[-1].reason))
+        self._safe_arm(failsafes)
         self._send(now, out, est)
         reason = out.setpoint.reason if out.setpoint is not None else ""
         log = CycleLog(now - self.t_start, self.phase.value, out.h_d, out.h, out.e, out.v, self.q_arm,
