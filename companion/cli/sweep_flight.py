@@ -115,7 +115,7 @@ def fly_point(mission: str, companion: dict, mock: dict, seed: int, timeout_s: f
         cfg = load_config(mission, companion or None)
         core = app.make_core(cfg)
         duration = app.track_duration(cfg, core)
-        feasible(mission, companion, cfg, core, duration)       # as amm fly: an infeasible point is not flown
+        feasible(cfg, core, duration)       # as amm fly: an infeasible point is not flown
         m = build_mock(mock, seed, cfg, "mock")
         stats = TrackStats(tuple(cfg.limits.vel_max_flu) + (cfg.limits.yaw_rate_max,)
                            + tuple(cfg.limits.joint_rate_max), *_joint_range(cfg))
@@ -138,14 +138,15 @@ def fly_point(mission: str, companion: dict, mock: dict, seed: int, timeout_s: f
     return row
 
 
-#: (mission, the companion's overrides) -> the check's verdict: a sweep's points that vary only the
-#: mock share their companion configuration, and the check (tenths of a second) is made once for them.
+#: The check's verdict by what it depends on: the companion's configuration without the lead
+#: (amm check leaves it out). A sweep's points that vary only the mock or the lead share one check
+#: (tenths of a second each).
 _CHECKED: dict = {}
 
 
-def feasible(mission: str, companion: dict, cfg: Config, core, duration: float) -> None:
+def feasible(cfg: Config, core, duration: float) -> None:
     """``amm check`` of a sweep's flight (ConfigError, recorded as the point's error, when infeasible)."""
-    key = (mission, repr(sorted(companion.items())) if companion else "")
+    key = (cfg.source, dataclasses.replace(cfg, gains=dataclasses.replace(cfg.gains, t_lead_s=0.0)), duration)
     if key not in _CHECKED:
         try:
             app.check_feasible(cfg, core, duration, cfg.mission.shift_to_start)

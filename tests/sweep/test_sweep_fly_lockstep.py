@@ -78,3 +78,15 @@ def test_endless_trajectory_gives_the_socket_flights_error(tmp_path):
     assert lock.returncode == sock.returncode == 2
     assert "mission.duration_s: the saddle trajectory is endless" in lock.stderr
     assert lock.stderr == sock.stderr
+
+
+def test_an_infeasible_point_is_not_flown_and_says_why():
+    """As amm fly would refuse it (amm check): the 63 m/s circle is recorded as the point's error."""
+    import time
+    from companion.settings.tomlfile import resolve
+    fast = {"trajectory": {"name": "circle", "circle": {"radius": 5.0, "period_s": 0.5}}}
+    t0 = time.perf_counter()
+    row = fly_point(str(resolve("missions/short.toml")), fast, {}, 1, 60.0)
+    assert row["error"].startswith("ConfigError: ") and "infeasible mission (amm check)" in row["error"]
+    assert "limits.vel_max_flu" in row["error"] and row["rms_error_m"] is None
+    assert time.perf_counter() - t0 < 10.0          # not flown (a flight takes several seconds)
