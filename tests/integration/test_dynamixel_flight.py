@@ -23,6 +23,7 @@ from companion.runtime.flightlog import CycleCsv
 from companion.settings.config import load_config
 from companion.settings.params import ConfigError
 from tests.support import dxl_emulator as dx
+from tests.support.helpers import one_json, proc  # noqa: F401 (fixture)
 
 pytestmark = pytest.mark.timeout(120)
 LIMITS = [(-1.57, 1.57), (-1.57, 0.5), (0.0, 2.5)]
@@ -197,3 +198,45 @@ def test_the_ids_are_required_and_distinct(emu):
         with pytest.raises(ConfigError) as err:
             servobus.make_bus(cfg)
         assert err.value.key == key
+
+
+def dxl_mission(emu, tmp_path):
+    mission = tmp_path / "dxl.toml"
+    lines = ['base = "missions/short.toml"', "[servos]", f'bus = "dynamixel:{emu.device},1000000"']
+    for j in JOINTS:
+        lines += ["[[servos.joints]]"] + [f"{k} = {v}" for k, v in j.items()]
+    mission.write_text("\n".join(lines) + "\n")
+    return mission
+
+
+def test_amm_fly_opens_the_bus_reports_it_and_holds_the_arm_at_exit(emu, tmp_path, capsys):
+    import json
+    mission = dxl_mission(emu, tmp_path)
+    code = cli.main(["fly", "--sim", "--lockstep", "--mission", str(mission), "--out", str(tmp_path / "o"),
+                     "--plots", "no", "--json"])
+    s = json.loads(capsys.readouterr().out)
+    assert code == 0 and s["completed"], s
+    bus = s["servo_bus"]
+    assert bus["bus"].startswith("dynamixel:") and bus["reads"] > 1000 and bus["writes"] > 500 and bus["errors"] == 0
+    for servo in emu.servos.values():       # closed with the safe action: held where it is
+        assert servo.get(dx.TORQUE, 1) == 1 and servo.get(dx.GOAL, 4) == servo.get(dx.PRESENT, 4)
+    with (tmp_path / "o" / "cycles.csv").open() as fh:
+        rows = [r for r in csv.DictReader(fh) if r["phase"] == "track"]
+    assert rows and all(abs(float(r["q1"]) - float(r["q1_cmd"])) < 0.05 for r in rows)
+
+
+@pytest.mark.timeout(180)
+def test_a_real_time_flight_over_udp_with_the_bus(emu, tmp_path, proc):
+    """amm fly --sim (the mock in its own process, UDP on 127.0.0.1) at 2x, the bus on the pty:
+    the SDK's wall-clock timeouts and the emulator's thread in real time. Nothing about timing is
+    asserted (with both cores saturated a cycle may be late and the flight end in an overload
+    failsafe): the bus is opened, read and written every cycle, and left holding at exit."""
+    p = proc(["fly", "--sim", "--speedup", "2", "--mission", str(dxl_mission(emu, tmp_path)),
+              "--out", str(tmp_path / "o"), "--plots", "no", "--json"])
+    rc, out = p.finish(170)
+    s = one_json(out)
+    assert rc in (0, 1) and "track" in s["phases"] and s["landed"], "\n".join(p.lines[-30:])
+    assert s["servo_bus"]["reads"] > 500 and emu.counts[dx.SYNC_WRITE] > 300 and s["servo_bus"]["errors"] == 0
+    assert all(servo.get(dx.GOAL, 4) == servo.get(dx.PRESENT, 4) for servo in emu.servos.values())
+    if rc == 0:
+        assert s["completed"] and not s["failsafes"]
