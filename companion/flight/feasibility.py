@@ -297,17 +297,18 @@ def _check_extent(cfg, traj, row: Row, duration_s: float) -> None:
 
 
 def table(verdict: Verdict) -> str:
-    """The verdict as a text table (one row per check)."""
-    lines = [f"{'check':<30} {'worst':>12} {'limit':>10} {'unit':<6} {'ok':<4} where", "-" * 100]
+    """The verdict as a text table: one row per check, its worst value (and where), the limit and its key."""
+    head = f"{'check':<28} {'worst':>10} {'limit':>8} {'unit':<6} {'ok':<3} {'limit key':<26} worst at"
+    lines = [head, "-" * len(head)]
     for r in verdict.rows:
         if r.check == "fence":
             value, limit = ("inside" if r.ok else "leaves"), ""
         else:
-            value = "n/a" if not math.isfinite(r.value) and r.at == "n/a" else f"{r.value:.4g}"
-            limit = f"{r.limit:g}" if r.check != "error under perfect tracking" else f"{r.limit:g}"
-        where = r.note or r.at
-        lines.append(f"{r.check:<30} {value:>12} {limit:>10} {r.unit:<6} {'yes' if r.ok else 'NO':<4} {where}")
-    lines.append("-" * 100)
+            value = "n/a" if r.at == "n/a" else f"{r.value:.4g}"
+            limit = f"{r.limit:g}"
+        lines.append(f"{r.check:<28} {value:>10} {limit:>8} {r.unit:<6} {'yes' if r.ok else 'NO':<3} "
+                     f"{r.key:<26} {r.note or r.at}")
+    lines.append("-" * len(head))
     lines.append(f"{verdict.steps} steps of {verdict.duration_s:g} s from {len(HEADINGS_DEG)} headings: "
                  + ("feasible" if verdict.feasible else f"INFEASIBLE: {verdict.problem}"))
     return "\n".join(lines)
