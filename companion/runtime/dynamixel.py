@@ -43,7 +43,22 @@ ADDR_PROFILE_VELOCITY, ADDR_GOAL_POSITION, ADDR_PRESENT_POSITION = 112, 116, 132
 RAD_S_PER_VELOCITY_UNIT = 0.229 * 2.0 * math.pi / 60.0
 ALERT = 0x80                    # the status packet's error byte: a hardware error is set
 #: what a vanished device raises from the SDK's port calls (termios.error is no OSError)
-FAILURES = (OSError, serial.SerialException, termios.error, ValueError, TypeError)
+FAILURES = (OSError, serial.SerialException, termios.error)
+#: what a malformed answer can raise inside the SDK: a bad answer this cycle, the device is still there
+GARBLED = (ValueError, TypeError, IndexError)
+
+
+class Port(sdk.PortHandler):
+    """The SDK's port with the answer timeout of ``servos.answer_timeout_s`` (the SDK's own is
+    twice its 16 ms USB latency allowance plus 2 ms, after the packet's transmission time)."""
+
+    def __init__(self, device: str, answer_timeout_s: float) -> None:
+        super().__init__(device)
+        self.answer_timeout_ms = answer_timeout_s * 1e3
+
+    def setPacketTimeout(self, packet_length):      # noqa: N802 (the SDK's name)
+        self.packet_start_time = self.getCurrentTime()
+        self.packet_timeout = self.tx_time_per_byte * packet_length + self.answer_timeout_ms
 
 
 def signed32(value: int) -> int:
@@ -63,8 +78,9 @@ class DynamixelBus:
     feedback = True
 
     def __init__(self, device: str, baud: int | None, joints, joint_rate_max=(1.0, 1.0, 1.0),
-                 safe_action: str = "hold") -> None:
+                 safe_action: str = "hold", answer_timeout_s: float = 0.034) -> None:
         self.device, self.baud = device, baud or DEFAULT_BAUD
+        self.answer_timeout_s = answer_timeout_s
         self.joints, self.safe_action = tuple(joints), safe_action
         self.ids = [cal.id for cal in self.joints]
         self.profile_units = [max(1, math.ceil(r / RAD_S_PER_VELOCITY_UNIT)) for r in joint_rate_max]
@@ -75,7 +91,8 @@ class DynamixelBus:
 
     @classmethod
     def from_config(cls, spec, cfg) -> "DynamixelBus":
-        return cls(spec.device, spec.baud, cfg.servos.joints, cfg.limits.joint_rate_max, cfg.servos.safe_action)
+        s = cfg.servos
+        return cls(spec.device, spec.baud, s.joints, cfg.limits.joint_rate_max, s.safe_action, s.answer_timeout_s)
 
     # --- units -------------------------------------------------------------------------
 
@@ -91,18 +108,18 @@ class DynamixelBus:
 
     def open(self) -> None:
         try:
-            self.port = sdk.PortHandler(self.device)
+            self.port = Port(self.device, self.answer_timeout_s)
             if not self.port.openPort():
                 raise ServoBusError(f"cannot open {self.device}")
             if not self.port.setBaudRate(self.baud):
                 raise ServoBusError(f"{self.device}: baud rate {self.baud} not supported by the Dynamixel SDK")
-        except FAILURES as err:
+        except FAILURES + GARBLED as err:
             raise ServoBusError(f"cannot open {self.device}: {err}") from None
         self.ph = sdk.PacketHandler(PROTOCOL)
         for j, dxl_id in enumerate(self.ids):
             try:
                 _model, result, _error = self.ph.ping(self.port, dxl_id)
-            except FAILURES as err:
+            except FAILURES + GARBLED as err:
                 result, text = None, str(err)
             else:
                 text = self.ph.getTxRxResult(result)
@@ -138,6 +155,8 @@ class DynamixelBus:
                 return tuple(angles), tuple(errors), tuple([text] * n)
             for j, dxl_id in enumerate(self.ids):
                 data, result, error = self.ph.readRx(self.port, dxl_id, 4)
+                if result == sdk.COMM_SUCCESS and len(data) != 4:
+                    result = sdk.COMM_RX_CORRUPT       # a late status of another instruction, not ours
                 if result != sdk.COMM_SUCCESS:
                     detail[j] = self.ph.getTxRxResult(result)
                     self.bad_crc += result == sdk.COMM_RX_CORRUPT
@@ -152,6 +171,10 @@ class DynamixelBus:
             self._failed(err)
             self.read_failures += 1
             return (math.nan,) * n, (0,) * n, (self.gone,) * n
+        except GARBLED as err:
+            self.port.is_using = False
+            self.read_failures += 1
+            return (math.nan,) * n, (0,) * n, (f"garbled answer: {type(err).__name__}: {err}",) * n
         for j, dxl_id in enumerate(self.ids):
             if errors[j]:
                 errors[j] = self._hardware_error(dxl_id) or ALERT
@@ -162,6 +185,9 @@ class DynamixelBus:
             value, result, _e = self.ph.read1ByteTxRx(self.port, dxl_id, ADDR_HARDWARE_ERROR)
         except FAILURES as err:
             self._failed(err)
+            return 0
+        except GARBLED:
+            self.port.is_using = False
             return 0
         return value if result == sdk.COMM_SUCCESS else 0
 
@@ -204,6 +230,10 @@ class DynamixelBus:
         except FAILURES as err:
             self._failed(err)
             raise ServoBusError(self.gone) from None
+        except GARBLED as err:
+            self.port.is_using = False
+            raise ServoBusError(f"{self.device}: garbled answer to a write of address {addr} to id {dxl_id}: "
+                                f"{err}") from None
         if result != sdk.COMM_SUCCESS:
             raise ServoBusError(f"{self.device}: write of address {addr} to id {dxl_id} failed: "
                                 f"{self.ph.getTxRxResult(result)}")
@@ -235,7 +265,7 @@ class DynamixelBus:
         if port is not None and getattr(port, "ser", None) is not None:
             try:
                 port.closePort()
-            except FAILURES:
+            except FAILURES + GARBLED:
                 pass
 
     def close(self) -> None:

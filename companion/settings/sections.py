@@ -240,6 +240,9 @@ class ServoConfig:
     follow_timeout_s: float = param(0.5, unit="s", gt=0.0, max=10.0,
                                     doc="... for this long is stalled (a failsafe); a joint that does not "
                                         "answer for this long too")
+    answer_timeout_s: float = param(0.034, unit="s", gt=0.0, max=1.0,
+                                    doc="a Dynamixel servo's answer is awaited this long after its packet "
+                                        "is sent (the SDK's default: twice a 16 ms USB latency timer + 2 ms)")
 
     def __post_init__(self) -> None:
         channels = [j.channel for j in self.joints]

@@ -27,6 +27,9 @@ from tests.support.helpers import one_json, proc  # noqa: F401 (fixture)
 
 pytestmark = pytest.mark.timeout(120)
 LIMITS = [(-1.57, 1.57), (-1.57, 0.5), (0.0, 2.5)]
+#: The servos' answers are awaited 0.25 s, not the SDK's 34 ms: the emulator is a thread of this
+#: process, and with both cores saturated it may not run for tens of milliseconds.
+PATIENT = 0.25
 JOINTS = [{"id": i + 1, "channel": 9 + i, "min_rad": lo, "max_rad": hi} for i, (lo, hi) in enumerate(LIMITS)]
 RAD = dx.UNITS_PER_TURN / (2 * math.pi)
 
@@ -40,7 +43,8 @@ def emu():
 
 def config(emu, **servos):
     return load_config("missions/short.toml", {"servos": {"bus": f"dynamixel:{emu.device},1000000",
-                                                          "joints": JOINTS, **servos}})
+                                                          "joints": JOINTS, "answer_timeout_s": PATIENT,
+                                                          **servos}})
 
 
 class Records:
@@ -123,7 +127,8 @@ def test_a_stalled_joint_is_a_failsafe_and_the_arm_holds_without_a_jump(emu):
     cfg = config(emu, follow_tolerance_rad=0.01, follow_timeout_s=0.3)
     # the null space pulls q2 from -0.5 towards -0.2: the stalled joint falls behind its command
     cfg = load_config("missions/short.toml", {"servos": {"bus": f"dynamixel:{emu.device},1000000", "joints": JOINTS,
-                                                         "follow_tolerance_rad": 0.01, "follow_timeout_s": 0.3},
+                                                         "follow_tolerance_rad": 0.01, "follow_timeout_s": 0.3,
+                                                         "answer_timeout_s": PATIENT},
                                               "gains": {"nullspace": {"posture": [0.0, -0.2, 1.2]}}})
     _runner, s, notes = fly(emu, cfg, stall, after_s=0.2, logs=rec)
     only_servo_failsafe(s, ["joint q2 (id 2) stalled", "commanded"])
@@ -202,7 +207,8 @@ def test_the_ids_are_required_and_distinct(emu):
 
 def dxl_mission(emu, tmp_path):
     mission = tmp_path / "dxl.toml"
-    lines = ['base = "missions/short.toml"', "[servos]", f'bus = "dynamixel:{emu.device},1000000"']
+    lines = ['base = "missions/short.toml"', "[servos]", f'bus = "dynamixel:{emu.device},1000000"',
+             f"answer_timeout_s = {PATIENT}"]
     for j in JOINTS:
         lines += ["[[servos.joints]]"] + [f"{k} = {v}" for k, v in j.items()]
     mission.write_text("\n".join(lines) + "\n")
@@ -225,12 +231,20 @@ def test_amm_fly_opens_the_bus_reports_it_and_holds_the_arm_at_exit(emu, tmp_pat
     assert rows and all(abs(float(r["q1"]) - float(r["q1_cmd"])) < 0.05 for r in rows)
 
 
+@pytest.fixture
+def wall_emu():
+    e = dx.DynamixelEmulator(speedup=2.0)
+    yield e
+    e.close()
+
+
 @pytest.mark.timeout(180)
-def test_a_real_time_flight_over_udp_with_the_bus(emu, tmp_path, proc):
+def test_a_real_time_flight_over_udp_with_the_bus(wall_emu, tmp_path, proc):
     """amm fly --sim (the mock in its own process, UDP on 127.0.0.1) at 2x, the bus on the pty:
     the SDK's wall-clock timeouts and the emulator's thread in real time. Nothing about timing is
     asserted (with both cores saturated a cycle may be late and the flight end in an overload
     failsafe): the bus is opened, read and written every cycle, and left holding at exit."""
+    emu = wall_emu
     p = proc(["fly", "--sim", "--speedup", "2", "--mission", str(dxl_mission(emu, tmp_path)),
               "--out", str(tmp_path / "o"), "--plots", "no", "--json"])
     rc, out = p.finish(170)

@@ -8,12 +8,15 @@ import math
 import dynamixel_sdk as sdk
 import pytest
 
-from companion.runtime.dynamixel import DynamixelBus
+from companion.runtime.dynamixel import DynamixelBus, Port
 from companion.runtime.servobus import ServoBusError
 from companion.settings.sections import JointCalibration
 from tests.support import dxl_emulator as dx
 
 pytestmark = pytest.mark.timeout(30)
+#: answers awaited 0.25 s (the SDK's PortHandler with our timeout): the emulator is a thread of this
+#: process, which may not run for tens of milliseconds with both cores saturated
+PATIENT = 0.25
 
 
 def test_the_crc_of_the_protocols_ping_example():
@@ -42,7 +45,7 @@ def emu():
 
 @pytest.fixture
 def sdk_port(emu):
-    port = sdk.PortHandler(emu.device)
+    port = Port(emu.device, PATIENT)
     assert port.openPort() and port.setBaudRate(1000000)
     yield port, sdk.PacketHandler(2.0)
     port.closePort()
@@ -75,7 +78,7 @@ def joints():
 
 
 def test_the_driver_converts_units_reads_and_refuses_a_missing_servo(emu):
-    bus = DynamixelBus(emu.device, 1000000, joints())
+    bus = DynamixelBus(emu.device, 1000000, joints(), answer_timeout_s=PATIENT)
     bus.open()
     try:
         angles, errors, detail = bus.read()
@@ -94,3 +97,17 @@ def test_the_driver_converts_units_reads_and_refuses_a_missing_servo(emu):
     with pytest.raises(ServoBusError, match="baud rate 1234"):
         DynamixelBus(emu.device, 1234, joints()).open()
     assert not math.isnan(emu.angle(1))
+
+
+def test_a_late_status_of_another_instruction_is_a_bad_answer_not_a_crash(emu):
+    """A status with no data where a position was awaited (a write's answer that came late): the
+    SDK takes it as the servo's answer; the driver refuses it for that cycle."""
+    bus = DynamixelBus(emu.device, 1000000, joints(), answer_timeout_s=PATIENT)
+    bus.open()
+    try:
+        emu.stray = True
+        angles, _errors, detail = bus.read()
+        assert math.isnan(angles[0]) and "Incorrect status packet" in detail[0]
+        assert bus.read()[0] == (0.0, 0.0, 0.0) and not bus.gone      # the next cycle reads again
+    finally:
+        bus.close()

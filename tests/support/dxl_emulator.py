@@ -11,7 +11,8 @@ velocity 112, goal position 116, present position 132) and follows its goal
 with a first-order response (``tau_s``), limited by its profile velocity,
 while its torque is on. Its time advances by ``step_s`` at each sync read
 (one control cycle), so a lockstep flight sees the same servos as a
-real-time one. Faults on demand: a stalled servo, a hardware error, corrupt
+real-time one; with ``speedup`` it follows the wall clock instead (times the
+flight's ``--speedup``: a real-time flight whose late cycles skip reads). Faults on demand: a stalled servo, a hardware error, corrupt
 CRCs, a silent servo, the device unplugged (the pty's master closed).
 """
 
@@ -21,6 +22,7 @@ import math
 import os
 import select
 import threading
+import time
 import tty
 
 HEADER = bytes((0xFF, 0xFF, 0xFD, 0x00))
@@ -132,14 +134,17 @@ class Servo:
 class DynamixelEmulator:
     """Servos ``ids`` on a fresh pty; ``device`` is the path the driver opens."""
 
-    def __init__(self, ids=(1, 2, 3), position: int = 2048, tau_s: float = 0.03, step_s: float = 0.02) -> None:
+    def __init__(self, ids=(1, 2, 3), position: int = 2048, tau_s: float = 0.03, step_s: float = 0.02,
+                 speedup: float | None = None) -> None:
         self.master, self.slave = os.openpty()
         tty.setraw(self.slave)
         self.device = os.ttyname(self.slave)
         self.servos = {i: Servo(i, position) for i in ids}
-        self.tau_s, self.step_s = tau_s, step_s
+        self.tau_s, self.step_s, self.speedup = tau_s, step_s, speedup
+        self._last_advance = time.monotonic()
         self.counts = {PING: 0, READ: 0, WRITE: 0, SYNC_READ: 0, SYNC_WRITE: 0, "bad_crc_in": 0}
         self.corrupt = False            # answer with a wrong CRC
+        self.stray = False              # before the next sync read's answers: a late status with no data
         self.unplugged = False
         self.goals: list = []           # (sync reads so far, {id: goal}) of every goal change
         self._buf = bytearray()
@@ -231,8 +236,15 @@ class DynamixelEmulator:
                     self._send(i, 0)
         elif inst == SYNC_READ:
             addr, size = params[0] | params[1] << 8, params[2] | params[3] << 8
+            dt = self.step_s
+            if self.speedup is not None:                    # the wall clock, scaled
+                now = time.monotonic()
+                dt, self._last_advance = (now - self._last_advance) * self.speedup, now
             for s in self.servos.values():
-                s.advance(self.step_s, self.tau_s)          # one control cycle has passed
+                s.advance(dt, self.tau_s)                   # one control cycle has passed
+            if self.stray and params[4:]:
+                self.stray = False
+                self._send(params[4], 0)                    # as a write's answer arriving late
             for i in params[4:]:
                 if i in self.servos:
                     self._send(i, 0, bytes(self.servos[i].table[addr:addr + size]))
