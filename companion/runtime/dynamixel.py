@@ -133,61 +133,57 @@ class DynamixelBus:
             self.writer.addParam(dxl_id, le32(0))
             self.reader.addParam(dxl_id)
 
-    def _failed(self, err: Exception) -> None:
-        if self.port is not None:
-            self.port.is_using = False       # the SDK's transaction flag, left set by the exception
-        self.gone = f"{self.device}: {type(err).__name__}: {err}"
+    def _sdk(self, call, *args):
+        """One SDK call: ServoBusError when the device is gone (it stays gone) or the answer garbled."""
+        try:
+            return call(*args)
+        except FAILURES as err:
+            self.gone = f"{self.device}: {type(err).__name__}: {err}"
+            raise ServoBusError(self.gone) from None
+        except GARBLED as err:
+            raise ServoBusError(f"{self.device}: garbled answer: {type(err).__name__}: {err}") from None
+        finally:
+            if self.port is not None:
+                self.port.is_using = False   # the SDK's transaction flag, left set by an exception
 
     def read(self) -> tuple[tuple, tuple, tuple]:
         """One sync read of the present positions: (angles, hardware errors, why not) per joint;
         an angle is NaN where no valid answer came (nothing, a bad CRC, the device gone)."""
         n = len(self.ids)
-        angles, errors, detail = [math.nan] * n, [0] * n, [""] * n
         self.reads += 1
         if self.gone or self.reader is None:
             self.read_failures += 1
-            return tuple(angles), tuple(errors), tuple([self.gone or "not open"] * n)
+            return (math.nan,) * n, (0,) * n, (self.gone or "not open",) * n
         try:
-            result = self.reader.txPacket()
-            if result != sdk.COMM_SUCCESS:
-                text = self.ph.getTxRxResult(result)
-                self.read_failures += 1
-                return tuple(angles), tuple(errors), tuple([text] * n)
-            for j, dxl_id in enumerate(self.ids):
-                data, result, error = self.ph.readRx(self.port, dxl_id, 4)
-                if result == sdk.COMM_SUCCESS and len(data) != 4:
-                    result = sdk.COMM_RX_CORRUPT       # a late status of another instruction, not ours
-                if result != sdk.COMM_SUCCESS:
-                    detail[j] = self.ph.getTxRxResult(result)
-                    self.bad_crc += result == sdk.COMM_RX_CORRUPT
-                    for k in range(j + 1, n):          # the rest of this answer is lost too
-                        detail[k] = "after a failed answer"
-                    self.read_failures += 1
-                    break
-                value = data[0] | data[1] << 8 | data[2] << 16 | data[3] << 24
-                angles[j] = self.angle(j, signed32(value))
-                errors[j] = error & 0xFF if error & ALERT else 0
-        except FAILURES as err:
-            self._failed(err)
-            self.read_failures += 1
-            return (math.nan,) * n, (0,) * n, (self.gone,) * n
-        except GARBLED as err:
-            self.port.is_using = False
-            self.read_failures += 1
-            return (math.nan,) * n, (0,) * n, (f"garbled answer: {type(err).__name__}: {err}",) * n
-        for j, dxl_id in enumerate(self.ids):
-            if errors[j]:
-                errors[j] = self._hardware_error(dxl_id) or ALERT
+            angles, errors, detail = self._sdk(self._read)
+            errors = [self._hardware_error(i) or ALERT if e else 0 for i, e in zip(self.ids, errors)]
+        except ServoBusError as err:
+            angles, errors, detail = (math.nan,) * n, (0,) * n, (str(err),) * n
+        self.read_failures += not all(math.isfinite(a) for a in angles)
         return tuple(angles), tuple(errors), tuple(detail)
+
+    def _read(self) -> tuple[list, list, list]:
+        n = len(self.ids)
+        angles, errors, detail = [math.nan] * n, [0] * n, [""] * n
+        result = self.reader.txPacket()
+        if result != sdk.COMM_SUCCESS:
+            return angles, errors, [self.ph.getTxRxResult(result)] * n
+        for j, dxl_id in enumerate(self.ids):
+            data, result, error = self.ph.readRx(self.port, dxl_id, 4)
+            if result == sdk.COMM_SUCCESS and len(data) != 4:
+                result = sdk.COMM_RX_CORRUPT           # a late status of another instruction, not ours
+            if result != sdk.COMM_SUCCESS:
+                self.bad_crc += result == sdk.COMM_RX_CORRUPT
+                detail[j:] = [self.ph.getTxRxResult(result)] + ["after a failed answer"] * (n - j - 1)
+                break
+            angles[j] = self.angle(j, signed32(data[0] | data[1] << 8 | data[2] << 16 | data[3] << 24))
+            errors[j] = error & 0xFF if error & ALERT else 0
+        return angles, errors, detail
 
     def _hardware_error(self, dxl_id: int) -> int:
         try:
-            value, result, _e = self.ph.read1ByteTxRx(self.port, dxl_id, ADDR_HARDWARE_ERROR)
-        except FAILURES as err:
-            self._failed(err)
-            return 0
-        except GARBLED:
-            self.port.is_using = False
+            value, result, _e = self._sdk(self.ph.read1ByteTxRx, self.port, dxl_id, ADDR_HARDWARE_ERROR)
+        except ServoBusError:
             return 0
         return value if result == sdk.COMM_SUCCESS else 0
 
@@ -199,11 +195,7 @@ class DynamixelBus:
             self._engage()
         for j, dxl_id in enumerate(self.ids):
             self.writer.changeParam(dxl_id, le32(self.units(j, angles[j])))
-        try:
-            result = self.writer.txPacket()
-        except FAILURES as err:
-            self._failed(err)
-            raise ServoBusError(self.gone) from None
+        result = self._sdk(self.writer.txPacket)
         if result != sdk.COMM_SUCCESS:
             raise ServoBusError(f"{self.device}: sync write failed: {self.ph.getTxRxResult(result)}")
         return 14 + 5 * len(self.ids)           # header 10 + address/length 4 + id and 4 bytes per servo
@@ -222,18 +214,10 @@ class DynamixelBus:
         self.engaged = True
 
     def _write(self, dxl_id: int, addr: int, size: int, value: int) -> None:
-        try:
-            if size == 1:
-                result, _e = self.ph.write1ByteTxRx(self.port, dxl_id, addr, value)
-            else:
-                result, _e = self.ph.write4ByteTxRx(self.port, dxl_id, addr, int(value) & 0xFFFFFFFF)
-        except FAILURES as err:
-            self._failed(err)
-            raise ServoBusError(self.gone) from None
-        except GARBLED as err:
-            self.port.is_using = False
-            raise ServoBusError(f"{self.device}: garbled answer to a write of address {addr} to id {dxl_id}: "
-                                f"{err}") from None
+        if size == 1:
+            result, _e = self._sdk(self.ph.write1ByteTxRx, self.port, dxl_id, addr, value)
+        else:
+            result, _e = self._sdk(self.ph.write4ByteTxRx, self.port, dxl_id, addr, int(value) & 0xFFFFFFFF)
         if result != sdk.COMM_SUCCESS:
             raise ServoBusError(f"{self.device}: write of address {addr} to id {dxl_id} failed: "
                                 f"{self.ph.getTxRxResult(result)}")
