@@ -4,7 +4,9 @@ Decoded records update the autopilot view and the estimate; the first
 autopilot heartbeat binds the profile and addresses it (an
 :class:`~companion.flight.intents.Address` in the outbox); acks go to the
 command tracker (arm-output acks only to counters); the autopilot's
-warnings and arm-output mismatches become notes; link changes, a
+warnings and arm-output mismatches become notes; a feedback bus's joint
+angles (:class:`~companion.flight.intents.JointFeedback`) become the arm's
+state and the follow watch's input; link changes, a
 signal's stop request and the shell's overload episodes are recorded (a
 telemetry failsafe during an overload episode is an overload failsafe).
 """
@@ -12,7 +14,8 @@ telemetry failsafe during an overload episode is an overload failsafe).
 from __future__ import annotations
 
 from companion.flight import ident, servo
-from companion.flight.intents import Address, LinkChange, LinkEvent, Overload, Received, StopRequest
+from companion.flight.intents import (Address, JointFeedback, LinkChange, LinkEvent, Overload, Received,
+                                      StopRequest)
 from companion.flight.preflight import Setup
 from companion.flight.profile import profile_for
 from companion.flight.records import (Attitude, CommandAck, CommandKind, HomePosition, LocalPosition,
@@ -22,7 +25,7 @@ ARM_OUTPUTS = (CommandKind.SET_SERVO, CommandKind.SET_ACTUATOR)
 
 
 class InboxMixin:
-    """Needs the FlightCore's cfg, vehicle, estimator, commands, servos, arm, truth, tally,
+    """Needs the FlightCore's cfg, vehicle, estimator, commands, servos, arm, follow, truth, tally,
     supervisor, profile, bound, link_error, _out and note()."""
 
     def _take(self, item, now: float) -> None:
@@ -34,6 +37,9 @@ class InboxMixin:
                 self.note(now, f"link dropped: {item.detail}")
             elif item.change is LinkChange.REOPENED:
                 self.note(now, "link reopened")
+        elif isinstance(item, JointFeedback):
+            self.arm.measured(item.t_s, item.angles)     # the law and the error use what the servos report
+            self.follow.feedback(item)
         elif isinstance(item, Overload):
             self.supervisor.s.overloaded = item.text if item.active else ""
         elif isinstance(item, StopRequest) and not self.supervisor.s.stop_reason:

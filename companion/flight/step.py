@@ -106,6 +106,9 @@ class FlightCore(InboxMixin, OutboxMixin):
         self.arm = servo.ArmState(cfg.servos.joints, fs.telemetry_timeout_s, cfg.servos.lag_s)
         self.truth = Truth(fs.telemetry_timeout_s)      # SITL's true pose: scoring only
         self.q_arm = self.q_target
+        self.follow = servo.FollowWatch(cfg.servos, t0)  # a feedback bus: is each joint following?
+        self.arm_engaged = False                # a feedback bus: commanded since the last safe action
+        self.feedback_bus = cfg.servos.feedback  # the bus takes angles and reports positions
         self.trajectory = core.trajectory
         self.tally, self.timing, self.setup = Tally(), CycleTiming(), Setup()
         self.tally.timeout_param = self.setup.timeout_param
@@ -180,6 +183,8 @@ class FlightCore(InboxMixin, OutboxMixin):
         events = self.supervisor.check(now, self.phase, est, self.profile, self.q_arm, sup_notes)
         for text in sup_notes:
             self.note(now, text)
+        events += self._watch_arm(now)
+        failsafes = len(self.tally.failsafes)
         for event, reason in events:
             if event is None:
                 self.record_failsafe(now, reason)
@@ -191,10 +196,11 @@ class FlightCore(InboxMixin, OutboxMixin):
         if out.event is not None:
             kind = FailsafeKind.GAVE_UP if out.event is Event.GIVE_UP else FailsafeKind.NONE
             self._apply(out.event, now, Reason(kind, out.setpoint.reason if out.setpoint else ""))
+        self._safe_arm(failsafes)
         self._send(now, out, est)
         reason = out.setpoint.reason if out.setpoint is not None else ""
         log = CycleLog(now - self.t_start, self.phase.value, out.h_d, out.h, out.e, out.v, self.q_arm,
-                       out.saturated, self.timing.last_period_s, reason)
+                       out.saturated, self.timing.last_period_s, reason, self.q_target)
         return Step(self._out, log, out, self._notes, self._transitions)
 
     def _ctx(self) -> Ctx:
