@@ -134,17 +134,10 @@ class FlightCore(InboxMixin, OutboxMixin):
         (systemd's WATCHDOG=1 is sent only then)."""
         return self.service and not self.hb_lost and self.phase in READY_PHASES
 
-    @property
-    def hb_lost(self) -> bool:
-        return self.supervisor.s.hb_lost
-
-    @property
-    def yielded(self) -> str:
-        return self.supervisor.s.yielded
-
-    @property
-    def stop_reason(self) -> str:
-        return self.supervisor.s.stop_reason
+    # the supervisor's record: the heartbeat lost, the pilot took control (why), a stop asked (why)
+    hb_lost = property(lambda self: self.supervisor.s.hb_lost)
+    yielded = property(lambda self: self.supervisor.s.yielded)
+    stop_reason = property(lambda self: self.supervisor.s.stop_reason)
 
     def in_phase(self, now: float) -> float:
         return now - self.phase_t0
