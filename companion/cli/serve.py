@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import time
 from pathlib import Path
 
 from companion.runtime import app, outdir, servobus
@@ -32,7 +31,7 @@ from companion.settings.config import load_config
 from companion.runtime.flightlog import CycleCsv, TlogWriter
 from companion.runtime.history import IdleDecimation, LogRotation, RunHistory
 from companion.mavlink.link import Link, LinkConfigError, check_listen
-from companion.flight.mission import SERVICE, Phase
+from companion.flight.mission import SERVICE
 from companion.runtime.notify import Notifier
 from companion.settings.params import ConfigError
 from companion.runtime.loop import FlightLoop
@@ -85,7 +84,7 @@ class Watchdog:
             self.notifier.notify("READY=1", "STATUS=connected, vehicle healthy, waiting for GUIDED/OFFBOARD",
                                  *extra)
             if again:
-                runner.note("ready again: the setup is redone, waiting for the pilot's hand-over")
+                runner.note("ready again: waiting for the pilot's hand-over")
             p, mode = runner.profile, runner.flight.vehicle.mode()
             if p is not None and mode is not None and p.is_control_mode(mode):
                 app.stderr_note(now, f"ready, but the vehicle is already in {p.control_mode_name}: not taking "

@@ -77,7 +77,8 @@ class StopMemory:
     zero_sent: bool = False
 
 
-_MEMORY = {Phase.CONNECT: ConnectMemory, Phase.ARM: ArmMemory, Phase.TAKEOFF: TakeoffMemory, Phase.GOTO_START: GotoMemory,
+_MEMORY = {Phase.CONNECT: ConnectMemory, Phase.ARM: ArmMemory, Phase.TAKEOFF: TakeoffMemory,
+           Phase.GOTO_START: GotoMemory,
            Phase.TRACK: TrackMemory, Phase.IDLE: IdleMemory, Phase.FAILSAFE: StopMemory,
            Phase.DONE: StopMemory}
 

@@ -8,7 +8,6 @@ port, with a fake NOTIFY_SOCKET (systemd's protocol). Every wait polls with a de
 
 from __future__ import annotations
 
-import math
 import socket
 import time
 
@@ -24,11 +23,11 @@ from tests.support.helpers import (mock_server, pilot_hands_over, proc, serve_wi
 from tests.support.relhelpers import fast_mock, fly, mission, moving
 
 pytestmark = pytest.mark.timeout(120)
-GUIDED, LOITER = 4, 5
 
 
-def pilot_flies_in_loiter_then_hands_over(lk, t):
-    """The pilot arms, takes off (LOITER-like: not GUIDED) and, 8 s later, switches to GUIDED."""
+def pilot_takes_off(lk, t):
+    """The pilot arms and takes off (in GUIDED: the mock's take-off needs it); the test then
+    switches the flying vehicle to LOITER and back to GUIDED, the hand-over."""
     from sitl_mock.autopilot.commands import run_command
     ap = lk.autopilot
     ap.pilot_mode("GUIDED", t)                  # take-off needs GUIDED in the mock
@@ -64,7 +63,7 @@ def test_service_after_an_autopilot_reboot_while_idle_redoes_its_setup_and_takes
     watch = Watch()
     t_reboot, t_pilot = 30.0, 60.0
     steps = [(t_reboot, reboot_as_a_new_autopilot),
-             (t_pilot, lambda lk, r: pilot_flies_in_loiter_then_hands_over(lk, lk.t)),
+             (t_pilot, lambda lk, r: pilot_takes_off(lk, lk.t)),
              (t_pilot + 10.0, lambda lk, r: lk.autopilot.pilot_mode("LOITER", lk.t)),
              (t_pilot + 14.0, lambda lk, r: lk.autopilot.pilot_mode("GUIDED", lk.t))]
     f = fly(cfg, fast_mock(), table=SERVICE, at=steps, each=watch, until_s=t_pilot + 30.0)
