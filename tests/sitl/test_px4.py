@@ -102,7 +102,7 @@ def test_px4_sigterm_mid_track_holds_and_restores_parameters(tmp_path):
         time.sleep(10.0)                        # a real process mid-track: 10 s into the saddle
         t0 = time.monotonic()
         os.killpg(proc.pid, signal.SIGTERM)
-        rest, _ = proc.communicate(timeout=30.0)
+        _, rest = proc.communicate(timeout=30.0)
         exit_s = time.monotonic() - t0
         lines += rest.splitlines()
         assert exit_s < 5.0, exit_s

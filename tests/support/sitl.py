@@ -259,12 +259,43 @@ def mission_path(name: str) -> str:
     return str(p) if p.is_file() else name
 
 
+def px4_socket_free(i: int) -> bool:
+    """PX4 instance ``i``'s command socket (``/tmp/px4-sock-i``, which its ``px4-*`` clients use)
+    is not served. PX4 leaves the file behind when it is ended: a stale one is removed
+    (without this, instances 3-9 were used up after seven flights)."""
+    return unix_socket_free(Path(f"/tmp/px4-sock-{i}"))
+
+
+def unix_socket_free(path: Path) -> bool:
+    """No one accepts on the unix socket ``path``: True, and a stale file there is removed."""
+    if not path.exists():
+        return True
+    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
+        s.settimeout(1.0)
+        try:
+            s.connect(str(path))
+        except (ConnectionRefusedError, FileNotFoundError):
+            pass
+        except OSError:
+            return False
+        else:
+            return False                # a running PX4 answers there
+    try:
+        path.unlink()
+    except FileNotFoundError:
+        pass
+    except OSError:
+        return False
+    return True
+
+
 def free_px4_instance(start: int = 3) -> int:
     """A PX4 instance (1-9) whose UDP ports are free: offboard 14540 + i (the companion's) and
-    14580 + i, GCS 18570 + i (the watcher's), payload, gimbal and SIH display links."""
+    14580 + i, GCS 18570 + i (the watcher's), payload, gimbal and SIH display links; and whose
+    command socket is not served (a stale one is removed)."""
     for i in range(start, 10):
         ports = (14540 + i, 14580 + i, 18570 + i, 14280 + i, 13030 + i, 19450 + i)
-        if all(port_free(p, socket.SOCK_DGRAM) for p in ports) and not Path(f"/tmp/px4-sock-{i}").exists():
+        if all(port_free(p, socket.SOCK_DGRAM) for p in ports) and px4_socket_free(i):
             return i
     raise RuntimeError("no free PX4 SITL instance (1-9)")
 
