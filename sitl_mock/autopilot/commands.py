@@ -84,7 +84,8 @@ def _px4_takeoff(ap: "Autopilot", p, t) -> int:
     tr, st = ap.truth(), ap.state
     if not st.origin:
         return M.MAV_RESULT_TEMPORARILY_REJECTED
-    home_amsl = ap.cfg.autopilot.home[2] - st.home_ned[2]
+    # home as it was reported: in the estimate's frame (its height offset), as param7 is meant
+    home_amsl = ap.cfg.autopilot.home[2] - st.home_ned[2] - ap.estimator.sensors.offset_ned[2]
     alt = p[6] - home_amsl if math.isfinite(p[6]) else ap.cfg.autopilot.takeoff_alt_m
     if math.isfinite(p[6]):
         ap.outbox.text(M.MAV_SEVERITY_INFO, f"Takeoff to {alt:.1f} m above home")

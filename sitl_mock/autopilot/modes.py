@@ -30,6 +30,8 @@ class Modes:
         st, prof = ctx.state, ctx.profile
         prev = st.mode
         st.mode = name
+        if name != prev:
+            st.loiter_pos = None
         beh = prof.behaviour_of(name)
         if beh in (P.LAND, P.RTL) and prof.behaviour_of(prev) not in (P.LAND, P.RTL):
             st.mode_before_land = prev

@@ -103,11 +103,15 @@ class Phases:
                 st.takeoff_pos = (tr.pos_ned[0], tr.pos_ned[1], -st.takeoff_alt + st.home_ned[2])
             return Demand(kind="ground")
         if st.phase == "takeoff":
-            if -tr.pos_ned[2] >= st.takeoff_alt - st.home_ned[2] - 0.05 or \
+            px4 = not ctx.profile.is_ardupilot
+            rad = ap.takeoff_alt_rad_m if px4 else 0.05
+            if -tr.pos_ned[2] >= st.takeoff_alt - st.home_ned[2] - rad or \
                     t - st.phase_s > TAKEOFF_TIMEOUT_S:
                 st.phase = "flying"
                 if ctx.profile.takeoff_mode == st.mode:
                     self.modes.enter(ctx.profile.hold_mode, t)
+                    if px4:     # navigator's takeoff.cpp: loiter at the take-off's own setpoint
+                        st.loiter_pos = st.takeoff_pos
             return Demand(kind="pos", pos_ned=st.takeoff_pos, climb_max=ap.takeoff_speed, yaw_rate_ned=0.0)
         if tr.landed and beh not in (P.LAND, P.RTL) and st.phase != "flying":
             return Demand(kind="ground")
@@ -117,6 +121,8 @@ class Phases:
             return self._descend(tr)
         if beh == P.RTL:
             return self.rtl_demand(tr, t)
+        if st.loiter_pos is not None and beh == P.HOLD:
+            return Demand(kind="pos", pos_ned=st.loiter_pos)    # PX4's loiter after its take-off
         return Demand(kind="vel")        # HOLD / MANUAL with centred sticks: hold position
 
     def _descend(self, tr: VehicleTruth) -> Demand:

@@ -47,6 +47,7 @@ class FlightState:
     phase_s: float = 0.0
     takeoff_alt: float = 0.0             # m above home
     takeoff_pos: Vec3 = (0.0, 0.0, 0.0)
+    loiter_pos: Vec3 | None = None       # PX4: AUTO.LOITER after a take-off holds the take-off's target
     rtl_alt: float = 0.0
     landed_s: float | None = None        # when the vehicle was first seen landed while armed
     home_ned: Vec3 = (0.0, 0.0, 0.0)

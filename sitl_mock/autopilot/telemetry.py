@@ -146,7 +146,7 @@ def global_position(ap: "Autopilot", t: float):
     clamp16 = (lambda x: max(-32768, min(32767, int(round(x * 100.0)))))
     return M.MAVLink_global_position_int_message(
         ap.state.time_boot_ms(t), int(round(lat * 1e7)), int(round(lon * 1e7)),
-        int(round(alt * 1000.0)), int(round((ap.state.home_ned[2] - p[2]) * 1000.0)),
+        int(round(alt * 1000.0)), int(round((_home_ned(ap)[2] - p[2]) * 1000.0)),
         clamp16(v[0]), clamp16(v[1]), clamp16(v[2]), hdg)
 
 
@@ -210,13 +210,20 @@ def _px4_own_target(ap: "Autopilot", t: float):
         0.0, 0.0, 0.0, tr.yaw, 0.0)
 
 
+def _home_ned(ap: "Autopilot"):
+    """Home as reported: in the estimate's frame (PX4 sets it from its estimate at arming)."""
+    off = ap.estimator.sensors.offset_ned
+    return tuple(a + o for a, o in zip(ap.state.home_ned, off))
+
+
 def home(ap: "Autopilot", t: float):
     st = ap.state
     if not st.origin:
         return None
-    lat, lon, alt = ned_to_global(ap.cfg.autopilot.home, *st.home_ned)
+    h = _home_ned(ap)
+    lat, lon, alt = ned_to_global(ap.cfg.autopilot.home, *h)
     return M.MAVLink_home_position_message(int(lat * 1e7), int(lon * 1e7), int(alt * 1000),
-                                           st.home_ned[0], st.home_ned[1], st.home_ned[2],
+                                           h[0], h[1], h[2],
                                            [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
                                            int((ap.unix_epoch_s + t) * 1e6))
 

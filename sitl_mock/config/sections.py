@@ -132,6 +132,10 @@ class NoiseParams:
                                        "seconds; with 0.08 m/s its residual is SIH's 0.028 m/s north at rest)")
     px4_pos_tau_s: float = param(30.0, unit="s", gt=0.0,
                                  doc="PX4 estimate: position error correlation time (SIH: many seconds)")
+    px4_z_offset_std: float = param(0.3, unit="m", min=0.0, max=5.0,
+                                    doc="PX4 estimate: its local frame's height offset from the truth, one "
+                                        "seeded draw per boot (SIH reads -0.6 to +0.56 m on the ground before "
+                                        "arming); home and every reported height carry it")
 
 
 @dataclass(frozen=True)
@@ -182,6 +186,9 @@ class AutopilotParams:
     disarm_delay_s: float = param(1.0, unit="s", min=0.0, doc="landed to auto-disarm")
     takeoff_spool_s: float = param(1.5, unit="s", min=0.0, doc="motor spool-up before a take-off climbs")
     takeoff_speed: float = param(1.0, unit="m/s", gt=0.0, doc="take-off climb rate")
+    takeoff_alt_rad_m: float = param(0.8, unit="m", min=0.0, max=5.0,
+                                     doc="PX4 NAV_MC_ALT_RAD: its take-off is done (AUTO.LOITER) this far "
+                                         "below the altitude; the loiter climbs the rest (ArduPilot: 0.05 m)")
     takeoff_alt_m: float = param(2.5, unit="m", gt=0.0,
                                  doc="PX4 MIS_TAKEOFF_ALT: a take-off without an altitude climbs this far above home")
     rtl_alt_m: float = param(15.0, unit="m", min=0.0, doc="RTL_ALT")

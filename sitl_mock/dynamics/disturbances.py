@@ -55,6 +55,13 @@ class Sensors:
         self.drift = [0.0, 0.0, 0.0]      # estimate - truth velocity PX4's loops fly on
         self.last_t: float | None = None
         self.flown_t: float | None = None   # when the drift was last flown (fly)
+        # the local frame's height offset: its own generator, so the other draws stay as they were
+        self.z_offset = random.Random(p.seed * 7919 + 1).gauss(0.0, 1.0)
+
+    @property
+    def offset_ned(self) -> Vec3:
+        """What every reported position (and home) carries: PX4's local height offset."""
+        return (0.0, 0.0, self.z_offset * self.p.px4_z_offset_std) if self.px4_error else (0.0, 0.0, 0.0)
 
     def fly(self, t: float) -> tuple[float, float, float]:
         """The drift at ``t``, which the loop flies on from now (until a tick without)."""
@@ -80,7 +87,7 @@ class Sensors:
         vel = tuple(a + n(p.vel_std) for a in tr.vel_ned)
         if px4:
             self.advance(tr.t_s)
-            pos = tuple(a + e for a, e in zip(pos, self.pos_err))
+            pos = tuple(a + e + o for a, e, o in zip(pos, self.pos_err, self.offset_ned))
             vel = tuple(a + e for a, e in zip(vel, self.vel_err))
             if self.flown_t is not None and tr.t_s - self.flown_t <= FLOWN_WITHIN_S:
                 vel = tuple(a + e for a, e in zip(vel, self.drift))

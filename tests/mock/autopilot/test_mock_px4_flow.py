@@ -15,7 +15,7 @@ import statistics
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as M
 
-from sitl_mock.config import NoiseParams
+from sitl_mock.config import NoiseParams, with_changes
 from sitl_mock.dynamics import Sensors, VehicleTruth
 from tests.support.mockhelpers import acks, fast_config, fly_to, setpoint, texts
 
@@ -69,7 +69,11 @@ def test_home_is_reset_at_arming(lockstep_gcs):
     gcs.run(0.1)
     assert ap.state.home_ned == ap.truth().pos_ned
     hp = gcs.wait("HOME_POSITION", 3.0)
-    assert hp.altitude == pytest.approx(ap.cfg.autopilot.home[2] * 1000, abs=20)
+    lp = gcs.wait("LOCAL_POSITION_NED", 1.0)
+    # in the estimate's frame, as PX4 sets it: its local z where it armed (the frame's height
+    # offset included), and the altitude that z is in the frame whose origin is the configured home
+    assert hp.z == pytest.approx(lp.z, abs=0.05)
+    assert hp.altitude == pytest.approx((ap.cfg.autopilot.home[2] - hp.z) * 1000, abs=20)
 
 
 def test_after_landing_px4_reports_the_mode_before_it_disarmed(lockstep_gcs):
@@ -119,3 +123,52 @@ def test_ardupilot_estimate_is_the_truth_by_default():
     assert s.measure(tr) is tr
     off = Sensors(NoiseParams(estimate="off"), estimate_error=True)
     assert off.measure(tr) is tr
+
+
+def _local_z_before_arming(lockstep_gcs, profile: str, seed: int) -> tuple[float, float]:
+    """(LOCAL_POSITION_NED z, the truth's z) on the ground, before arming, with noise seed ``seed``."""
+    gcs = lockstep_gcs(with_changes(fast_config(profile), "noise", seed=seed))
+    gcs.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 50000)
+    gcs.run(2.2)
+    lp = gcs.wait("LOCAL_POSITION_NED", 1.0)
+    return lp.z, gcs.link.autopilot.truth().pos_ned[2]
+
+
+def test_px4_local_z_before_arming_carries_its_frames_height_offset(lockstep_gcs):
+    """PX4 SIH on the ground before arming reads a local z of -0.6 to +0.56 m (a new offset on
+    every boot), where the truth is 0: the mock's px4 profile draws one per boot (seeded), std
+    0.3 m; ArduPilot's estimate stays the truth's (within its declared noise: none here)."""
+    zs = [_local_z_before_arming(lockstep_gcs, "px4", seed)[0] for seed in range(1, 41)]
+    std = statistics.pstdev(zs)
+    print(f"\nfigure: mock px4 local z before arming over 40 boots: {min(zs):+.2f} to {max(zs):+.2f} m, "
+          f"std {std:.2f} m")
+    assert 0.2 < std < 0.45 and min(zs) < -0.3 and max(zs) > 0.3 and max(map(abs, zs)) < 1.5
+    assert len({round(z, 3) for z in zs}) > 35
+    assert _local_z_before_arming(lockstep_gcs, "px4", 5) == _local_z_before_arming(lockstep_gcs, "px4", 5)
+    z, truth = _local_z_before_arming(lockstep_gcs, "ardupilot", 5)
+    assert z == pytest.approx(truth, abs=1e-3)
+
+
+def test_px4_takeoff_ends_short_and_its_loiter_climbs_on(lockstep_gcs):
+    """PX4 ends a take-off NAV_MC_ALT_RAD (0.8 m) short of its altitude: AUTO.LOITER comes at
+    2.2-2.6 m of a 3 m take-off (SIH: the companion saw 2.3-2.6 m), and the loiter holds the
+    take-off's own setpoint, so the vehicle climbs on to 3 m (navigator's takeoff.cpp)."""
+    gcs = lockstep_gcs(fast_config("px4"))
+    ap = gcs.link.autopilot
+    gcs.run(2.2)
+    gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    gcs.run(0.2)
+    hp = gcs.wait("HOME_POSITION", 3.0)
+    gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, hp.altitude / 1000.0 + 3.0)
+    at_loiter = None
+    for _ in range(1000):
+        gcs.run(0.02)
+        if ap.mode == "AUTO.LOITER":
+            at_loiter = ap.state.home_ned[2] - ap.truth().pos_ned[2]
+            break
+    assert at_loiter is not None, ap.mode
+    gcs.run(8.0)
+    final = ap.state.home_ned[2] - ap.truth().pos_ned[2]
+    print(f"\nfigure: mock px4 3 m take-off: AUTO.LOITER at {at_loiter:.2f} m, {final:.2f} m 8 s later")
+    assert 2.2 <= at_loiter <= 2.6
+    assert ap.mode == "AUTO.LOITER" and final == pytest.approx(3.0, abs=0.1)
