@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from companion.flight.drift import VelocityBias
 from companion.flight.records import Attitude, LocalPosition
 
 Vec3 = tuple[float, float, float]
@@ -25,6 +26,7 @@ class VehicleState:
     vel_enu: Vec3
     yaw_enu: float
     yaw_rate_enu: float
+    vel_bias_enu: Vec3 = (0.0, 0.0, 0.0)   # the reported velocity minus the position's rate (drift.py)
 
 
 @dataclass(frozen=True)
@@ -69,9 +71,10 @@ class Estimator:
     telemetry, so a sample is 0..1 telemetry periods old when used; without
     this its age shows up as jitter in the error."""
 
-    def __init__(self, timeout_s: float, predict: bool = True) -> None:
+    def __init__(self, timeout_s: float, predict: bool = True, bias: VelocityBias | None = None) -> None:
         self.timeout_s = timeout_s
         self.predict = predict
+        self.bias = bias             # observes the velocity's bias against the position (None: off)
         self.position: LocalPosition | None = None
         self.attitude: Attitude | None = None
         self.clock = SampleClock()
@@ -102,6 +105,8 @@ class Estimator:
             if _finite(*record.pos_enu, *record.vel_enu):
                 self.position = record
                 self._pos_sample_t = self.clock.sample_time(record.t_s, record.time_boot_ms)
+                if self.bias is not None:
+                    self.bias.update(record.time_boot_ms / 1000.0, record.pos_enu, record.vel_enu)
             else:  # a failing sensor: drop what we had too, do not fly on it
                 self.position = None
                 self._reject("non-finite LOCAL_POSITION_NED")
@@ -123,6 +128,8 @@ class Estimator:
         """Forget everything (after a link loss: never fly on pre-loss data)."""
         self.position = None
         self.attitude = None
+        if self.bias is not None:
+            self.bias.reset()
 
     def estimate(self, now_s: float) -> Estimate:
         pos, att = self.position, self.attitude
@@ -133,14 +140,16 @@ class Estimator:
         age = now_s - min(pos.t_s, att.t_s)
         if age > self.timeout_s:
             return Estimate(None, f"stale telemetry ({age:.2f} s)" + self._why())
+        b = (0.0, 0.0, 0.0) if self.bias is None else self.bias.bias
         if not self.predict:
             return Estimate(VehicleState(min(pos.t_s, att.t_s), pos.pos_enu, pos.vel_enu,
-                                         att.yaw_enu, att.yaw_rate_enu))
+                                         att.yaw_enu, att.yaw_rate_enu, b))
         dp = min(max(0.0, now_s - self._pos_sample_t), self.timeout_s)
         da = min(max(0.0, now_s - self._att_sample_t), self.timeout_s)
-        p = tuple(x + v * dp for x, v in zip(pos.pos_enu, pos.vel_enu))
+        # the position moves at the velocity less its observed bias (zero when not observed)
+        p = tuple(x + (v - bk) * dp for x, v, bk in zip(pos.pos_enu, pos.vel_enu, b))
         return Estimate(VehicleState(min(pos.t_s, att.t_s), p, pos.vel_enu,
-                                     att.yaw_enu + att.yaw_rate_enu * da, att.yaw_rate_enu))
+                                     att.yaw_enu + att.yaw_rate_enu * da, att.yaw_rate_enu, b))
 
     def _why(self) -> str:
         return f"; last rejected: {self.last_reject_reason}" if self.last_reject_reason else ""

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 
+from companion.core import frames
 from companion.core.control import reference
 from companion.flight import preflight, servo
 from companion.flight.decisions import Ctx, Forget, Output, TrackSample, Want
@@ -26,6 +27,17 @@ from companion.flight.records import AckResult, CommandKind, Hold, Setpoint
 
 __all__ = ["BEHAVIOURS", "COMMANDING", "Ctx", "Forget", "Output", "TrackSample", "Want"]
 ARM, MODE, TAKEOFF = CommandKind.ARM, CommandKind.SET_MODE, CommandKind.TAKEOFF
+
+
+def with_bias(vel_flu, state):
+    """The vehicle's velocity command plus the autopilot's observed velocity-estimate bias
+    (``gains.velocity_bias``; zero when off): its loop flies its velocity estimate, and this
+    makes its position estimate move as the law asked (companion/flight/drift.py)."""
+    b = state.vel_bias_enu
+    if b == (0.0, 0.0, 0.0):
+        return tuple(vel_flu)
+    bf = frames.enu_to_flu(b, state.yaw_enu)
+    return (vel_flu[0] + bf[0], vel_flu[1] + bf[1], vel_flu[2] + bf[2])
 
 
 def zero(reason: str, hold: Hold) -> Setpoint:
@@ -171,6 +183,8 @@ def goto_start(c: Ctx, m: GotoMemory, now: float, est) -> Output:
         return Output(zero(f"go-to-start timed out: {why}", Hold.TIMED_OUT), Event.GIVE_UP, h_d, h, err,
                       q_arm=posture)
     gain = ms.goto_gain * min(1.0, ms.goto_speed_mps / max(ms.goto_gain * dist, 1e-9))
+    # no velocity-bias compensation here: with the vehicle alone at gain 1 /s it made PX4 SIH's
+    # go-to-start ring (13, 21 s and a 60 s time-out in three flights; 5 and 12 s without)
     vel = tuple(gain * x for x in err)
     return Output(Setpoint.from_enu(vel, 0.0, est.state.yaw_enu, "goto start"), None, h_d, h, err,
                   q_arm=posture)
@@ -203,8 +217,8 @@ def track(c: Ctx, m: TrackMemory, now: float, est) -> Output:
             # scaled with the velocity when the limiter cut it, and never beyond accel_ff_max
             k = out.scale * min(1.0, c.cfg.limits.accel_ff_max / max(math.hypot(*a), 1e-12))
             acc = (a[0] * k, a[1] * k, a[2] * k)
-    return Output(Setpoint(v[0:3], v[3], "track", accel_flu=acc), None, h_ref, h, e, v, bool(out.saturated),
-                  q_arm=q_arm, sample=sample)
+    return Output(Setpoint(with_bias(v[0:3], est.state), v[3], "track", accel_flu=acc), None, h_ref, h, e, v,
+                  bool(out.saturated), q_arm=q_arm, sample=sample)
 
 
 def hold(c: Ctx, m, now: float, est) -> Output:
@@ -225,7 +239,7 @@ def hold(c: Ctx, m, now: float, est) -> Output:
         return Output(zero("hold: controller output not finite", Hold.NOT_FINITE))
     e = tuple(a - b for a, b in zip(h_end, h))
     q_arm = servo.integrate(c.q_arm, v[4:7], dt, c.cfg.servos.joints)
-    return Output(Setpoint(v[0:3], v[3], "hold at the last point"), None, h_end, h, e, v,
+    return Output(Setpoint(with_bias(v[0:3], est.state), v[3], "hold at the last point"), None, h_end, h, e, v,
                   bool(out.saturated), q_arm=q_arm)
 
 

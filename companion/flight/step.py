@@ -42,6 +42,7 @@ from typing import Callable
 
 from companion.flight import ident, servo
 from companion.flight.commands import CommandTracker
+from companion.flight.drift import VelocityBias
 from companion.flight.estimator import Estimator
 from companion.flight.intents import Command, CycleLog
 from companion.flight.mission import (COMMANDING, MISSION, SERVICE, Event, FailsafeKind, Phase, Reason,
@@ -87,7 +88,9 @@ class FlightCore(InboxMixin, OutboxMixin):
         self.shift_trajectory = cfg.mission.shift_to_start if shift_trajectory is None else shift_trajectory
         self.vehicle = VehicleView(cfg.link.target_system, cfg.link.source_component,
                                    reboot_gap_s=fs.reboot_gap_s, reboot_min_alt_m=fs.reboot_min_alt_m)
-        self.estimator = Estimator(fs.telemetry_timeout_s)
+        vb = cfg.gains.velocity_bias
+        self.estimator = Estimator(fs.telemetry_timeout_s,
+                                   bias=VelocityBias(vb.omega, max_mps=vb.max_mps) if vb.enabled else None)
         self.servos = servo.ServoScheduler(cfg.servos)
         self.commands = CommandTracker(fs.command_retry_s, max_attempts=fs.command_attempts,
                                        effect_periods=fs.command_effect_periods)

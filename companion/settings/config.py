@@ -67,6 +67,17 @@ class NullSpaceConfig:
 
 
 @dataclass(frozen=True)
+class VelocityBiasConfig:
+    enabled: bool = param(False, doc="add the autopilot's velocity-estimate bias (its velocity minus its "
+                                     "position estimate's rate, observed: companion/flight/drift.py) to the "
+                                     "tracking and hold setpoints, so the position estimate moves as asked "
+                                     "(PX4 SIH: 0.2-0.3 m/s std, up to 0.9 m/s)")
+    omega: float = param(0.5, unit="rad/s", gt=0.0, max=10.0,
+                         doc="the observer's bandwidth (critically damped): slower changes are followed")
+    max_mps: float = param(1.0, unit="m/s", gt=0.0, max=5.0, doc="the observed bias is kept within this per axis")
+
+
+@dataclass(frozen=True)
 class GainsConfig:
     K: tuple[float, ...] = param((3.0, 3.0, 3.0), unit="1/s", length=3, gt=0.0, max=100.0,
                                  doc="diag(kx, ky, kz): error gains")
@@ -85,6 +96,7 @@ class GainsConfig:
     accel_ff: bool = param(True, doc="send the vehicle's share of hddot_d(t + t_lead) as the "
                                       "setpoint's acceleration (the autopilot's own feedforward)")
     nullspace: NullSpaceConfig = param(NullSpaceConfig())
+    velocity_bias: VelocityBiasConfig = param(VelocityBiasConfig())
 
     def __post_init__(self) -> None:
         w = self.W

@@ -65,7 +65,10 @@ def test_takeoff_command_sent_once(profile, monkeypatch):
     assert len(sent) == 1, [m.params for _t, m in sent]
     params = sent[0][1].params
     if profile == "px4":
-        home_amsl = runner_home(cfg)
+        # the home PX4 reported (HOME_POSITION, in its estimate's frame: the mock's px4 profile
+        # carries PX4's local height offset, so not the configured home's altitude)
+        home_amsl = runner.flight.vehicle.home_amsl_m
+        assert home_amsl != pytest.approx(runner_home(cfg), abs=0.01)
         assert params[6] == pytest.approx(home_amsl + cfg.mission.takeoff_alt_m, abs=0.01)
         assert all(math.isnan(p) for p in params[3:6])
     else:
@@ -114,10 +117,12 @@ def test_goto_start_on_px4_judged_on_window_means():
     2.7 % of cycles); the window means with the PX4 mission's declared
     tolerances (saddle_px4.toml) hold nearly always. Flown with the vehicle
     doing the holding, as in the go-to-start (the arm at its posture): the
-    paper's single weighting, no null space, K 1; the shipped law's light arm
-    would cancel most of the estimate's wander at the end effector."""
-    paper = {"gains": {"K": [1.0] * 3, "W_corr": [1.0] * 4 + [10.0] * 3, "nullspace": {"enabled": False},
-                       "accel_ff": False}}
+    paper's single weighting, no null space, K 1, L 0.5, no velocity-bias observer: the
+    shipped law's light arm and the PX4 mission's observer (gains.velocity_bias) would
+    cancel most of the estimate's wander at the end effector."""
+    paper = {"gains": {"K": [1.0] * 3, "L": [0.5] * 3, "W_corr": [1.0] * 4 + [10.0] * 3,
+                       "nullspace": {"enabled": False}, "accel_ff": False,
+                       "velocity_bias": {"enabled": False}}}
     cfg, samples = _at_start_samples("px4", paper)
     ms = cfg.mission
     assert len(samples) > 500
@@ -214,3 +219,25 @@ def test_waypoints_hold_closes_the_gap(profile, mock, within):
 def test_waypoints_mission_ends_at_its_last_point():
     end_track, end_hold = _hold_end_error("ardupilot", {})
     assert end_hold < 0.01
+
+
+def _px4_saddle_rms(companion: dict, seed: int) -> float:
+    cfg = load_config(MISSION["px4"], companion)
+    runner = fly_lockstep(cfg, build_mock({"noise": {"px4_drift_std": 0.25}}, seed, cfg, "test"))
+    s = runner.summary()
+    assert s["completed"] and s["landed"], s["failsafes"]
+    return s["rms_error_m"]
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_px4_velocity_bias_observer_takes_out_the_flown_drift(seed):
+    """The PX4 mission's observer (gains.velocity_bias) on the mock's PX4 estimate with SIH's
+    flown velocity error as measured in flight (0.25 m/s std, against the truth of the flight
+    logs): the saddle's rms by the estimate falls by a third or more (measured 4.4 -> 3.0 cm and
+    5.6 -> 3.8 cm; PX4 SIH itself: 12 and 22 cm without, a median of 6.3 cm over five flights
+    with it)."""
+    on = _px4_saddle_rms({}, seed)
+    off = _px4_saddle_rms({"gains": {"velocity_bias": {"enabled": False}}}, seed)
+    print(f"\nfigure: mock px4 saddle, drift 0.25 m/s, seed {seed}: rms {100 * off:.1f} cm without the "
+          f"observer, {100 * on:.1f} cm with it")
+    assert on < 0.75 * off
