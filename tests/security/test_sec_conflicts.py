@@ -45,7 +45,8 @@ def test_second_companion_streaming_setpoints_is_reported(signed_mock, udp_peer)
             track_setpoints["n0"] = r.tally.setpoints_sent
         track_setpoints["t1"], track_setpoints["n"] = r.clock.now(), r.tally.setpoints_sent
         other["to_ap"].send(setpoint_msg(AP, (0.8, -0.8, 0.0)))
-        if int(r.clock.now() * 50) % 50 == 0:
+        if r.clock.now() - other.get("hb_t", -1e9) >= 1.0:      # its 1 Hz heartbeat: a late cycle
+            other["hb_t"] = r.clock.now()                         # cannot skip a whole second of it
             other["router"].send(M.MAVLink_heartbeat_message(M.MAV_TYPE_ONBOARD_CONTROLLER,
                                                              M.MAV_AUTOPILOT_INVALID, 0, 0, 4, 3))
 
