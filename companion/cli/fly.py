@@ -34,7 +34,7 @@ from pathlib import Path
 from companion.runtime import app, outdir, servobus
 from companion.settings.config import load_config
 from companion.runtime.flightlog import CycleCsv, TlogWriter
-from companion.mavlink.link import Link, LinkConfigError, check_listen, parse_url
+from companion.mavlink.link import LinkConfigError, check_listen, parse_url
 from companion.runtime.notify import Notifier
 from companion.settings.params import ConfigError
 from companion.runtime.loop import FlightLoop
@@ -189,14 +189,8 @@ def fly(cfg, core, endpoint, args, duration: float, signing=None, bus=None) -> i
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     clock = app.make_clock(args.speedup)
-    raw = Link(endpoint, clock, source_component=cfg.link.source_component,
-               reconnect_interval_s=cfg.link.reconnect_interval_s, signing=signing,
-               peer_switch_s=cfg.link.peer_switch_s)
-    try:
-        raw.open()                  # a listening port in use is refused here, before anything is sent
-    except LinkConfigError as err:
-        raw.close()
-        print(f"amm fly: {err}", file=sys.stderr)
+    raw = app.open_link(cfg, endpoint, clock, signing, "amm fly")
+    if raw is None:
         return 2
     try:
         view = view_hooks.open_view(cfg, app.stderr_note)     # the live view, on its own thread

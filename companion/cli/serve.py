@@ -30,7 +30,7 @@ from companion.runtime import app, outdir, servobus
 from companion.settings.config import load_config
 from companion.runtime.flightlog import CycleCsv, TlogWriter
 from companion.runtime.history import IdleDecimation, LogRotation, RunHistory
-from companion.mavlink.link import Link, LinkConfigError, check_listen
+from companion.mavlink.link import LinkConfigError, check_listen
 from companion.flight.mission import SERVICE
 from companion.runtime.notify import Notifier
 from companion.settings.params import ConfigError
@@ -165,14 +165,8 @@ def state_dir(args) -> Path | None:
 
 def serve(cfg, core, endpoint, args, signing=None, bus=None) -> int:
     clock = app.make_clock(args.speedup)
-    raw = Link(endpoint, clock, source_component=cfg.link.source_component,
-               reconnect_interval_s=cfg.link.reconnect_interval_s, signing=signing,
-               peer_switch_s=cfg.link.peer_switch_s)
-    try:
-        raw.open()                  # a listening port in use is refused here, before anything is sent
-    except LinkConfigError as err:
-        raw.close()
-        print(f"amm serve: {err}", file=sys.stderr)
+    raw = app.open_link(cfg, endpoint, clock, signing, "amm serve")
+    if raw is None:
         return 2
     try:
         view = view_hooks.open_view(cfg, app.stderr_note)     # the live view, on its own thread

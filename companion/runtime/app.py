@@ -20,7 +20,7 @@ from companion.settings.config import Config
 from companion.core.control import control_step, feedforward_accel
 from companion.settings.core_config import control_config
 from companion.flight import feasibility
-from companion.mavlink.link import Endpoint
+from companion.mavlink.link import Endpoint, Link, LinkConfigError
 from companion.settings.params import ConfigError
 from companion.runtime.rate import Overload, RateScheduler
 from companion.flight.step import Core
@@ -297,3 +297,18 @@ def wall_wait(dt: float) -> None:
 
 def stderr_note(t: float, text: str) -> None:
     print(f"[{t:8.2f} s] {text}", file=sys.stderr, flush=True)
+
+
+def open_link(cfg: Config, endpoint: Endpoint, clock, signing, command: str):
+    """The flight's link, opened (a listening port in use is refused here, before anything
+    is sent): the Link, or None after one line on stderr naming ``command``."""
+    raw = Link(endpoint, clock, source_component=cfg.link.source_component,
+               reconnect_interval_s=cfg.link.reconnect_interval_s, signing=signing,
+               peer_switch_s=cfg.link.peer_switch_s)
+    try:
+        raw.open()
+    except LinkConfigError as err:
+        raw.close()
+        print(f"{command}: {err}", file=sys.stderr)
+        return None
+    return raw
