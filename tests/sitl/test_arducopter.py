@@ -18,8 +18,8 @@ import time
 
 import pytest
 
-from tests.support.sitl import (ROOT, Watcher, arducopter_paths, end_group, fly, free_arducopter_instance,
-                                mission_path, mock_prediction, start_arducopter)
+from tests.support.sitl import (ROOT, Watcher, arducopter_paths, end_group, fly, fly_until_tracking,
+                                free_arducopter_instance, mission_path, mock_prediction, start_arducopter)
 
 FOUND = arducopter_paths()
 if isinstance(FOUND, str):
@@ -91,22 +91,9 @@ SIGTERM_STOP_M = 1.0
 
 def test_sigterm_mid_track_stops_the_vehicle_and_restores_parameters(copter, tmp_path):
     out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "companion", "fly", "--connect", copter.url, "--mission",
-           mission_path("circle_1mps"), "--plots", "no", "--out", str(out)]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
-    lines: list[str] = []
+    proc, lines = fly_until_tracking(copter.url, mission_path("circle_1mps"), out, 300.0)
     w = None
     try:
-        end = time.monotonic() + 300.0
-        while time.monotonic() < end:
-            line = proc.stderr.readline()
-            if not line:
-                break
-            lines.append(line.rstrip())
-            if "-> track" in line:
-                break
-        assert any("-> track" in x for x in lines), "never reached tracking: " + " | ".join(lines[-15:])
         w = _watch(copter)
         w.stream_position(20.0)
         w.positions(15.0)                       # into the first lap: flying at 1 m/s

@@ -11,14 +11,12 @@ from __future__ import annotations
 import os
 import signal
 import statistics
-import subprocess
-import sys
 import time
 
 import pytest
 
-from tests.support.sitl import (ROOT, Watcher, end_group, fly, free_px4_instance, mock_prediction, px4_paths,
-                                start_px4)
+from tests.support.sitl import (Watcher, end_group, fly, fly_until_tracking, free_px4_instance, mock_prediction,
+                                px4_paths, start_px4)
 
 FOUND = px4_paths()
 if isinstance(FOUND, str):
@@ -85,20 +83,7 @@ def test_px4_sigterm_mid_track_holds_and_restores_parameters(tmp_path):
     inst = _px4(tmp_path, "px4")
     proc = None
     try:
-        cmd = [sys.executable, "-m", "companion", "fly", "--connect", inst.url, "--mission", MISSION,
-               "--plots", "no", "--out", str(tmp_path / "run")]
-        proc = subprocess.Popen(cmd, cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                stderr=subprocess.PIPE, text=True, start_new_session=True)
-        lines = []
-        end = time.monotonic() + 400.0
-        while time.monotonic() < end:
-            line = proc.stderr.readline()
-            if not line:
-                break
-            lines.append(line.rstrip())
-            if "-> track" in line:
-                break
-        assert any("-> track" in x for x in lines), "never reached tracking: " + " | ".join(lines[-15:])
+        proc, lines = fly_until_tracking(inst.url, MISSION, tmp_path / "run", 400.0)
         time.sleep(10.0)                        # a real process mid-track: 10 s into the saddle
         t0 = time.monotonic()
         os.killpg(proc.pid, signal.SIGTERM)

@@ -325,3 +325,24 @@ def start_px4(folder: Path, instance: int) -> Instance:
         time.sleep(0.2)
     inst.stop()
     raise RuntimeError(f"PX4 did not finish its startup script within 60 s: {tail(log)}")
+
+
+def fly_until_tracking(url: str, mission: str, out: Path, deadline_s: float) -> tuple[subprocess.Popen, list]:
+    """``amm fly`` against ``url`` in its own process group, read until it says ``-> track``:
+    (the process, its stderr lines so far). The caller ends it (:func:`end_group`)."""
+    import sys
+    cmd = [sys.executable, "-m", "companion", "fly", "--connect", url, "--mission", mission,
+           "--plots", "no", "--out", str(out)]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    lines: list[str] = []
+    end = time.monotonic() + deadline_s
+    while time.monotonic() < end:
+        line = proc.stderr.readline()
+        if not line:
+            break
+        lines.append(line.rstrip())
+        if "-> track" in line:
+            return proc, lines
+    end_group(proc)
+    raise AssertionError("never reached tracking: " + " | ".join(lines[-15:]))
